@@ -1,0 +1,16 @@
+add_library(panoloc_core
+  line_segment.cc
+  pose2.cc
+  scan.cc
+)
+add_library(panoloc::core ALIAS panoloc_core)
+target_include_directories(panoloc_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(panoloc_core PUBLIC
+  Eigen3::Eigen
+  absl::status
+  absl::statusor
+  absl::strings
+  absl::str_format
+  absl::raw_logging_internal
+)
+panoloc_set_warnings(panoloc_core)

@@ -1,0 +1,115 @@
+#include "core/line_segment.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "absl/base/internal/raw_logging.h"
+#include "absl/strings/str_format.h"
+#include "core/pose2.h"
+
+namespace panoloc::core {
+namespace {
+
+double Deg(double rad) { return rad * 180.0 / std::numbers::pi; }
+
+}  // namespace
+
+LineSegment FitLineSegment(std::span<const Eigen::Vector2d> points) {
+  ABSL_RAW_CHECK(points.size() >= 2, "FitLineSegment needs at least two points");
+  const int m_count = static_cast<int>(points.size());
+  LineSegment seg;
+  seg.num_points = m_count;
+
+  // Mean (4.9).
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const Eigen::Vector2d& p : points) mean += p;
+  mean /= m_count;
+
+  // (Co-)variances (4.7), two-pass for accuracy far from the origin.
+  double sxx = 0.0, syy = 0.0, sxy = 0.0;
+  for (const Eigen::Vector2d& p : points) {
+    const Eigen::Vector2d d = p - mean;
+    sxx += d.x() * d.x();
+    syy += d.y() * d.y();
+    sxy += d.x() * d.y();
+  }
+  const double norm = 1.0 / (m_count - 1);
+  sxx *= norm;
+  syy *= norm;
+  sxy *= norm;
+
+  // Eigenvalues (4.6).
+  const double root = std::sqrt((sxx - syy) * (sxx - syy) + 4.0 * sxy * sxy);
+  const double lambda1 = 0.5 * (sxx + syy + root);
+  const double lambda2 = std::max(0.0, 0.5 * (sxx + syy - root));
+
+  // Eigenvector of lambda2 (4.10). Both printed forms are exact; take the one with the larger
+  // norm, which is the numerically well-conditioned one.
+  const Eigen::Vector2d v2a(sxy, lambda2 - sxx);
+  const Eigen::Vector2d v2b(sxx - lambda1, sxy);  // = [lambda2 - s_yy, s_xy]
+  Eigen::Vector2d v2 = v2a.squaredNorm() >= v2b.squaredNorm() ? v2a : v2b;
+  if (v2.squaredNorm() < 1e-300) {
+    // Isotropic or degenerate distribution: the line through the first and last point.
+    const Eigen::Vector2d chord = points.back() - points.front();
+    v2 = chord.squaredNorm() > 0.0 ? Eigen::Vector2d(-chord.y(), chord.x()) : mean;
+    if (v2.squaredNorm() == 0.0) v2 = Eigen::Vector2d::UnitX();
+  }
+  v2.normalize();
+
+  // Refined tuple (4.11), with the sign chosen so that a >= 0.
+  double a = v2.dot(mean);
+  if (a < 0.0) {
+    v2 = -v2;
+    a = -a;
+  }
+  seg.a_m = a;
+  seg.alpha_rad = NormalizeAngle(std::atan2(v2.y(), v2.x()));
+  seg.v2 = v2;
+  seg.v1 = Eigen::Vector2d(-v2.y(), v2.x());
+  seg.mean = mean;
+  seg.covariance << sxx, sxy, sxy, syy;
+  seg.lambda1 = lambda1;
+  seg.lambda2 = lambda2;
+
+  // Extent: project the first and last point onto the line. Orient v1 from start to end so that
+  // the segment "regards its direction"; when the line passes through the sensor (a ~ 0) the
+  // normal's sign is free and is chosen to make that happen.
+  const auto project = [&](const Eigen::Vector2d& p) {
+    return Eigen::Vector2d(p - seg.v2 * seg.SignedDistance(p));
+  };
+  seg.start_point = project(points.front());
+  seg.end_point = project(points.back());
+  if ((seg.end_point - seg.start_point).dot(seg.v1) < 0.0 && a < 1e-9) {
+    seg.v2 = -seg.v2;
+    seg.v1 = -seg.v1;
+    seg.alpha_rad = NormalizeAngle(seg.alpha_rad + std::numbers::pi);
+  }
+  seg.rho_s_rad = std::atan2(seg.start_point.y(), seg.start_point.x());
+  double extent = NormalizeAngle(std::atan2(seg.end_point.y(), seg.end_point.x()) - seg.rho_s_rad);
+  if (extent < 0.0) extent += 2.0 * std::numbers::pi;
+  seg.rho_e_rad = seg.rho_s_rad + extent;
+  return seg;
+}
+
+std::string LineSegment::DebugString() const {
+  return absl::StrFormat(
+      "Segment{a=%.4f m, alpha=%.3f deg, rho=[%.3f, %.3f] deg, M=%d, len=%.3f m, "
+      "lambda=[%.3g, %.3g], idx=[%d, %d]}",
+      a_m, Deg(alpha_rad), Deg(rho_s_rad), Deg(rho_e_rad), num_points, length_m(), lambda1,
+      lambda2, first_index, last_index);
+}
+
+std::string Corner::DebugString() const {
+  return absl::StrFormat("Corner{segments=(%d, %d), alpha=(%.3f, %.3f) deg, r=%.4f m, "
+                         "rho=%.3f deg, point=(%.4f, %.4f)}",
+                         first_segment, second_segment, Deg(alpha_first_rad),
+                         Deg(alpha_second_rad), r_m, Deg(rho_rad), point.x(), point.y());
+}
+
+std::string SegmentScan::DebugString() const {
+  return absl::StrFormat("SegmentScan{%d segments, %d corners, %s, stamp=%.6f}", segments.size(),
+                         corners.size(), cyclic ? "cyclic" : "linear", stamp_s);
+}
+
+}  // namespace panoloc::core

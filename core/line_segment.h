@@ -1,0 +1,91 @@
+#ifndef PANOLOC_CORE_LINE_SEGMENT_H_
+#define PANOLOC_CORE_LINE_SEGMENT_H_
+
+#include <span>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/scan.h"
+
+namespace panoloc::core {
+
+// A line segment l_i = [a, alpha, rho_s, rho_e] (4.2) together with the statistics of the scan
+// points it was fitted to (4.6 to 4.10), which the statistical similarity measure (5.10 to 5.15)
+// and the relative localization (6.14) need. Coordinates are those of the scan's sensor frame.
+// Invariants: num_points >= 2; a_m >= 0; v2 = [cos alpha, sin alpha] is the unit normal pointing
+// away from the sensor; v1 = [-sin alpha, cos alpha] points from the start to the end point, i.e.
+// counter-clockwise as seen from the sensor; lambda1 >= lambda2 >= 0.
+struct LineSegment {
+  // Hesse normal form of the underlying line: cos(alpha) x + sin(alpha) y = a.
+  double a_m = 0.0;
+  double alpha_rad = 0.0;  // in [-pi, pi)
+  // Angles of the start and end points seen from the sensor. rho_s_rad lies in the angle range of
+  // the scan; rho_e_rad = rho_s_rad + the angular extent, so rho_e_rad > rho_s_rad even when a
+  // segment of a panoramic scan crosses the +-pi seam.
+  double rho_s_rad = 0.0;
+  double rho_e_rad = 0.0;
+
+  // Statistics of the M points (4.7 to 4.10), with the 1/(M-1) normalisation of (4.7).
+  int num_points = 0;                                     // M
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();         // m (4.9)
+  Eigen::Matrix2d covariance = Eigen::Matrix2d::Zero();   // C (4.8)
+  double lambda1 = 0.0;                                   // variance along the line (4.6)
+  double lambda2 = 0.0;                                   // variance across the line (4.6)
+  Eigen::Vector2d v1 = Eigen::Vector2d::UnitY();          // direction (4.10)
+  Eigen::Vector2d v2 = Eigen::Vector2d::UnitX();          // normal (4.10)
+
+  // The first and last point projected onto the line.
+  Eigen::Vector2d start_point = Eigen::Vector2d::Zero();
+  Eigen::Vector2d end_point = Eigen::Vector2d::Zero();
+  // Sample indices in the source scan of the first and last point (inclusive). For a segment of a
+  // panoramic scan that crosses the seam, last_index < first_index and the points wrap around.
+  int first_index = 0;
+  int last_index = 0;
+
+  double length_m() const { return (end_point - start_point).norm(); }
+  // E_TLS = (M - 1) lambda2 (4.5).
+  double tls_error() const { return (num_points - 1) * lambda2; }
+  // Signed perpendicular distance of a point to the underlying line (4.4), positive away from
+  // the sensor.
+  double SignedDistance(const Eigen::Vector2d& p) const { return v2.dot(p) - a_m; }
+
+  std::string DebugString() const;
+};
+
+// Orthogonal linear regression (total least squares) of (4.4) to (4.11) over `points` (at least
+// two; a CHECK). The segment's extent comes from projecting the first and last point onto the
+// fitted line, which fixes its direction; first_index and last_index are left 0.
+LineSegment FitLineSegment(std::span<const Eigen::Vector2d> points);
+
+// A corner c_i(i+1) = [alpha_i, alpha_(i+1), r, rho] (4.12): the intersection of two successive
+// segments whose directions differ by more than the threshold.
+struct Corner {
+  int first_segment = 0;   // index i into SegmentScan::segments
+  int second_segment = 0;  // index i+1 (0 for the wrap-around pair of a panoramic scan)
+  double alpha_first_rad = 0.0;
+  double alpha_second_rad = 0.0;
+  double r_m = 0.0;      // range of the intersection point (4.13)
+  double rho_rad = 0.0;  // angle of the intersection point (4.13)
+  Eigen::Vector2d point = Eigen::Vector2d::Zero();
+
+  std::string DebugString() const;
+};
+
+// The ordered sequence L of line segments of one scan (4.2). Segments are sorted by rho_s_rad.
+// A panoramic scan's sequence is cyclic: its last segment neighbours its first.
+struct SegmentScan {
+  std::vector<LineSegment> segments;
+  std::vector<Corner> corners;
+  bool cyclic = false;
+  SensorInfo sensor;
+  double stamp_s = 0.0;
+
+  int size() const { return static_cast<int>(segments.size()); }
+  std::string DebugString() const;
+};
+
+}  // namespace panoloc::core
+
+#endif  // PANOLOC_CORE_LINE_SEGMENT_H_

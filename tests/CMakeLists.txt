@@ -1,0 +1,18 @@
+# One test executable per source folder; every test is registered with CTest.
+function(panoloc_add_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gmock GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE
+    PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  panoloc_set_warnings(${name})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+panoloc_add_test(core_test
+  SOURCES
+    core/line_segment_test.cc
+    core/pose2_test.cc
+    core/scan_test.cc
+  LIBS panoloc::core
+)

@@ -1,0 +1,86 @@
+#include "core/line_segment.h"
+
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+namespace panoloc::core {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+TEST(FitLineSegmentTest, MatchesClosedFormOnNoiselessLine) {
+  // Points on x cos(a) + y sin(a) = 2 with alpha = 30 degrees.
+  const double alpha = kPi / 6.0;
+  const Eigen::Vector2d n(std::cos(alpha), std::sin(alpha));
+  const Eigen::Vector2d d(-n.y(), n.x());
+  std::vector<Eigen::Vector2d> points;
+  for (int i = 0; i < 11; ++i) points.push_back(2.0 * n + (-1.0 + 0.2 * i) * d);
+  const LineSegment seg = FitLineSegment(points);
+  EXPECT_NEAR(seg.a_m, 2.0, 1e-12) << seg.DebugString();
+  EXPECT_NEAR(seg.alpha_rad, alpha, 1e-12);
+  EXPECT_NEAR(seg.lambda2, 0.0, 1e-12);
+  // Points spaced 0.2 m from -1 to 1: sample variance sum(t^2)/(M-1) = 4.4/10.
+  EXPECT_NEAR(seg.lambda1, 0.44, 1e-12);
+  EXPECT_EQ(seg.num_points, 11);
+  EXPECT_NEAR((seg.mean - 2.0 * n).norm(), 0.0, 1e-12);
+  EXPECT_NEAR(seg.length_m(), 2.0, 1e-12);
+  EXPECT_GT(seg.rho_e_rad, seg.rho_s_rad);
+  EXPECT_NEAR(seg.v1.dot(seg.v2), 0.0, 1e-12);
+  EXPECT_NEAR((seg.end_point - seg.start_point).normalized().dot(seg.v1), 1.0, 1e-12);
+}
+
+TEST(FitLineSegmentTest, TlsErrorIsMinus1TimesLambda2) {
+  // (4.5): E_TLS = sum of squared perpendicular residuals = (M - 1) lambda2, and the fitted line
+  // minimises it: rotating or shifting the line increases the sum.
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  std::vector<Eigen::Vector2d> points;
+  for (int i = 0; i < 40; ++i) {
+    points.emplace_back(3.0 + noise(rng), -1.0 + 0.05 * i + noise(rng));
+  }
+  const LineSegment seg = FitLineSegment(points);
+  const auto e_tls = [&](double a, double alpha) {
+    double sum = 0.0;
+    for (const Eigen::Vector2d& p : points) {
+      const double e = std::cos(alpha) * p.x() + std::sin(alpha) * p.y() - a;  // (4.4)
+      sum += e * e;
+    }
+    return sum;
+  };
+  const double e_min = e_tls(seg.a_m, seg.alpha_rad);
+  EXPECT_NEAR(e_min, seg.tls_error(), 1e-12);
+  EXPECT_NEAR(e_min, (seg.num_points - 1) * seg.lambda2, 1e-12);
+  for (double da : {-1e-3, 1e-3}) EXPECT_GT(e_tls(seg.a_m + da, seg.alpha_rad), e_min);
+  for (double dal : {-1e-3, 1e-3}) EXPECT_GT(e_tls(seg.a_m, seg.alpha_rad + dal), e_min);
+  // Eigen-decomposition of C agrees with (4.6) and (4.10).
+  Eigen::Vector2d cv2 = seg.covariance * seg.v2;
+  EXPECT_NEAR((cv2 - seg.lambda2 * seg.v2).norm(), 0.0, 1e-12);
+  Eigen::Vector2d cv1 = seg.covariance * seg.v1;
+  EXPECT_NEAR((cv1 - seg.lambda1 * seg.v1).norm(), 0.0, 1e-12);
+  EXPECT_GE(seg.lambda1, seg.lambda2);
+}
+
+TEST(FitLineSegmentTest, NormalPointsAwayFromSensor) {
+  // A wall behind the sensor: x = -2.
+  std::vector<Eigen::Vector2d> points;
+  for (int i = 0; i < 5; ++i) points.emplace_back(-2.0, 1.0 - 0.5 * i);
+  const LineSegment seg = FitLineSegment(points);
+  EXPECT_NEAR(seg.a_m, 2.0, 1e-12);
+  EXPECT_NEAR(std::abs(seg.alpha_rad), kPi, 1e-12);
+  EXPECT_NEAR(seg.rho_e_rad - seg.rho_s_rad, 2.0 * std::atan(0.5), 1e-12);
+}
+
+TEST(FitLineSegmentTest, DegeneratePointsDoNotProduceNan) {
+  std::vector<Eigen::Vector2d> points(4, Eigen::Vector2d(1.0, 1.0));
+  const LineSegment seg = FitLineSegment(points);
+  EXPECT_TRUE(std::isfinite(seg.a_m));
+  EXPECT_TRUE(std::isfinite(seg.alpha_rad));
+  EXPECT_TRUE(seg.v2.allFinite());
+}
+
+}  // namespace
+}  // namespace panoloc::core
