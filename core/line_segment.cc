@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <utility>
 
 #include "absl/base/internal/raw_logging.h"
 #include "absl/strings/str_format.h"
@@ -90,6 +91,35 @@ LineSegment FitLineSegment(std::span<const Eigen::Vector2d> points) {
   if (extent < 0.0) extent += 2.0 * std::numbers::pi;
   seg.rho_e_rad = seg.rho_s_rad + extent;
   return seg;
+}
+
+LineSegment TransformSegment(const LineSegment& segment, const Pose2& T_new_old) {
+  LineSegment out = segment;
+  const Eigen::Matrix2d rot = T_new_old.rotation();
+  out.mean = T_new_old * segment.mean;
+  out.covariance = rot * segment.covariance * rot.transpose();
+  out.v1 = rot * segment.v1;
+  out.v2 = rot * segment.v2;
+  out.start_point = T_new_old * segment.start_point;
+  out.end_point = T_new_old * segment.end_point;
+  out.a_m = out.v2.dot(out.mean);
+  if (out.a_m < 0.0) {
+    out.a_m = -out.a_m;
+    out.v2 = -out.v2;
+    out.v1 = -out.v1;
+  }
+  // Keep v1 pointing from start to end, counter-clockwise as seen from the new origin.
+  out.v1 = Eigen::Vector2d(-out.v2.y(), out.v2.x());
+  if ((out.end_point - out.start_point).dot(out.v1) < 0.0) {
+    std::swap(out.start_point, out.end_point);
+  }
+  out.alpha_rad = NormalizeAngle(std::atan2(out.v2.y(), out.v2.x()));
+  out.rho_s_rad = std::atan2(out.start_point.y(), out.start_point.x());
+  double extent =
+      NormalizeAngle(std::atan2(out.end_point.y(), out.end_point.x()) - out.rho_s_rad);
+  if (extent < 0.0) extent += 2.0 * std::numbers::pi;
+  out.rho_e_rad = out.rho_s_rad + extent;
+  return out;
 }
 
 std::string LineSegment::DebugString() const {

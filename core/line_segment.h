@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 
+#include "core/pose2.h"
 #include "core/scan.h"
 
 namespace panoloc::core {
@@ -58,6 +59,13 @@ struct LineSegment {
 // two; a CHECK). The segment's extent comes from projecting the first and last point onto the
 // fitted line, which fixes its direction; first_index and last_index are left 0.
 LineSegment FitLineSegment(std::span<const Eigen::Vector2d> points);
+
+// The same segment expressed in another frame: `T_new_old` maps points of the segment's current
+// frame into the new one. Mean, covariance, eigenvectors, end points and [a, alpha, rho_s, rho_e]
+// are transformed exactly; M, lambda1, lambda2 and the sample indices are unchanged. When the
+// line passes behind the new origin the normal is flipped to keep a >= 0, and start and end
+// point swap so that v1 still points from start to end, counter-clockwise.
+LineSegment TransformSegment(const LineSegment& segment, const Pose2& T_new_old);
 
 // A corner c_i(i+1) = [alpha_i, alpha_(i+1), r, rho] (4.12): the intersection of two successive
 // segments whose directions differ by more than the threshold.

@@ -1,0 +1,69 @@
+#ifndef PANOLOC_HW_POLYGON_WORLD_H_
+#define PANOLOC_HW_POLYGON_WORLD_H_
+
+#include <random>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/pose2.h"
+#include "core/scan.h"
+
+namespace panoloc::hw {
+
+// One straight wall of a 2D world, from `start` to `end`, in world coordinates (metres).
+struct Wall {
+  Eigen::Vector2d start = Eigen::Vector2d::Zero();
+  Eigen::Vector2d end = Eigen::Vector2d::Zero();
+};
+
+// A 2D world made of straight walls, for ray casting. Value type; thread-compatible: concurrent
+// CastRay calls on a world that is not being modified are safe.
+class PolygonWorld {
+ public:
+  void AddWall(const Eigen::Vector2d& start, const Eigen::Vector2d& end);
+  // Adds the edges between consecutive vertices, and the closing edge when `closed`.
+  void AddPolyline(const std::vector<Eigen::Vector2d>& vertices, bool closed);
+  // An axis-aligned rectangle with corners (x0, y0) and (x1, y1).
+  void AddRectangle(double x0, double y0, double x1, double y1);
+
+  const std::vector<Wall>& walls() const { return walls_; }
+
+  // Distance from `origin` along the ray of world angle `angle_rad` to the nearest wall, or
+  // +infinity when no wall is hit within max_range_m. `hit_wall`, if given, receives the index of
+  // the wall hit (-1 when none).
+  double CastRay(const Eigen::Vector2d& origin, double angle_rad, double max_range_m,
+                 int* hit_wall = nullptr) const;
+
+ private:
+  std::vector<Wall> walls_;
+};
+
+// How RenderScan samples a world.
+struct RenderOptions {
+  // Samples per scan, >= 1. 456 and 2344 are the two PLRF configurations of figure 3.2.
+  int num_samples = 456;
+  // Angle of the first sample in the sensor frame, radians.
+  double start_angle_rad = -3.141592653589793;
+  // Angular width covered, radians, in (0, 2*pi]. With 2*pi the samples are spaced 2*pi / N and
+  // the scan is panoramic; otherwise they are spaced fov / (N - 1).
+  double field_of_view_rad = 6.283185307179586;
+  // Maximum range of the sensor, metres; walls beyond it give no return.
+  double max_range_m = 15.0;
+  // Standard deviation of the additive Gaussian range noise, metres, >= 0.
+  double range_noise_sigma_m = 0.005;
+};
+
+absl::Status Validate(const RenderOptions& options);
+
+// Renders one scan of `world` seen by a sensor at `T_world_sensor`. Misses become samples at
+// max_range_m, which core::Scan flags invalid. Deterministic for a given `rng` state.
+absl::StatusOr<core::Scan> RenderScan(const PolygonWorld& world, const core::Pose2& T_world_sensor,
+                                      const RenderOptions& options, std::mt19937_64& rng);
+
+}  // namespace panoloc::hw
+
+#endif  // PANOLOC_HW_POLYGON_WORLD_H_
