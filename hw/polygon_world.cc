@@ -54,6 +54,19 @@ double PolygonWorld::CastRay(const Eigen::Vector2d& origin, double angle_rad, do
   return best;
 }
 
+PolygonWorld MakeFurnishedRoom() {
+  PolygonWorld world;
+  // Outer walls with an alcove in the lower right corner.
+  world.AddPolyline({{0.0, 0.0}, {5.5, 0.0}, {5.5, 0.8}, {8.0, 0.8}, {8.0, 6.0}, {0.0, 6.0}},
+                    /*closed=*/true);
+  world.AddRectangle(0.6, 4.6, 2.2, 5.4);   // desk along the top wall
+  world.AddRectangle(3.4, 0.4, 4.4, 1.2);   // desk along the bottom wall
+  world.AddRectangle(6.4, 3.0, 6.8, 3.4);   // pillar
+  world.AddWall({6.8, 5.7}, {7.7, 4.6});    // cabinet at an angle in a corner
+  world.AddPolyline({{1.0, 1.6}, {1.6, 2.1}, {2.0, 1.6}}, /*closed=*/false);  // chair
+  return world;
+}
+
 absl::Status Validate(const RenderOptions& options) {
   if (options.num_samples < 1 || options.num_samples > core::kMaxScanSamples) {
     return absl::InvalidArgumentError(absl::StrFormat(

@@ -42,6 +42,11 @@ class PolygonWorld {
   std::vector<Wall> walls_;
 };
 
+// A furnished 8 m x 6 m room with an alcove, modelled on the laboratory of section 7.2: desks,
+// a pillar, a cabinet at an angle and a chair. Not symmetric, so a scan of it has one correct
+// match. World frame: the room spans x in [0, 8], y in [0, 6]; free space around (2..6, 2.5..4).
+PolygonWorld MakeFurnishedRoom();
+
 // How RenderScan samples a world.
 struct RenderOptions {
   // Samples per scan, >= 1. 456 and 2344 are the two PLRF configurations of figure 3.2.
