@@ -1,0 +1,6 @@
+# Benchmarks are built with the project but never run by the tests; run them by hand, e.g.
+#   ./build/bench/extraction_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+add_executable(extraction_bench extraction_bench.cc)
+target_link_libraries(extraction_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
+target_compile_definitions(extraction_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+panoloc_set_warnings(extraction_bench)

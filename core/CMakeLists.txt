@@ -1,6 +1,8 @@
 add_library(panoloc_core
+  filters.cc
   line_segment.cc
   pose2.cc
+  segment_extractor.cc
   scan.cc
 )
 add_library(panoloc::core ALIAS panoloc_core)

@@ -9,6 +9,8 @@ namespace panoloc::core {
 
 double NormalizeAngle(double angle_rad) {
   if (!std::isfinite(angle_rad)) return angle_rad;
+  // Angles already in range are returned bit for bit, so that logged headings survive a read.
+  if (angle_rad >= -std::numbers::pi && angle_rad < std::numbers::pi) return angle_rad;
   constexpr double kTwoPi = 2.0 * std::numbers::pi;
   double wrapped = std::fmod(angle_rad + std::numbers::pi, kTwoPi);
   if (wrapped < 0.0) wrapped += kTwoPi;

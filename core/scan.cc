@@ -119,9 +119,31 @@ std::vector<Eigen::Vector2d> Scan::ValidPoints(std::vector<int>* indices) const 
     indices->clear();
     indices->reserve(num_valid_);
   }
-  for (int u = 0; u < size(); ++u) {
+  // Equally spaced beams (the usual case) get their directions by rotating the previous one,
+  // re-anchored with an exact cos/sin every kAnchorEvery samples; this keeps the error near 1e-15
+  // and saves most of the trigonometry, which otherwise dominates segment extraction.
+  constexpr int kAnchorEvery = 32;
+  const int n = size();
+  const double step = n > 1 ? (angles_rad_[n - 1] - angles_rad_[0]) / (n - 1) : 0.0;
+  bool uniform = n > 2;
+  for (int u = 1; u < n && uniform; ++u) {
+    uniform = std::abs(angles_rad_[u] - angles_rad_[u - 1] - step) <= 1e-9 * std::abs(step);
+  }
+  const double cos_step = std::cos(step);
+  const double sin_step = std::sin(step);
+  double c = 0.0;
+  double s = 0.0;
+  for (int u = 0; u < n; ++u) {
+    if (!uniform || u % kAnchorEvery == 0) {
+      c = std::cos(angles_rad_[u]);
+      s = std::sin(angles_rad_[u]);
+    } else {
+      const double next_c = c * cos_step - s * sin_step;
+      s = s * cos_step + c * sin_step;
+      c = next_c;
+    }
     if (!valid(u)) continue;
-    points.push_back(Point(u));
+    points.emplace_back(ranges_m_[u] * c, ranges_m_[u] * s);
     if (indices != nullptr) indices->push_back(u);
   }
   return points;

@@ -90,14 +90,69 @@ LineSegment FitRun(std::span<const Eigen::Vector2d> points, int first, int count
   return FitLineSegment(scratch);
 }
 
+// Prefix sums of the point coordinates and their products, so that the TLS line of any run of
+// consecutive points (4.6 to 4.11) costs O(1) in the merge and refinement stages.
+class PointMoments {
+ public:
+  // The TLS line of a run: unit normal, unit direction and distance from the origin.
+  struct Line {
+    Eigen::Vector2d normal;
+    Eigen::Vector2d direction;
+    double a;
+    double Distance(const Eigen::Vector2d& p) const { return normal.dot(p) - a; }
+  };
+
+  explicit PointMoments(std::span<const Eigen::Vector2d> points) : sums_(points.size() + 1) {
+    for (size_t u = 0; u < points.size(); ++u) {
+      const Eigen::Vector2d& p = points[u];
+      sums_[u + 1] = sums_[u] + Sums{p.x(), p.y(), p.x() * p.x(), p.x() * p.y(), p.y() * p.y()};
+    }
+  }
+
+  // `count` >= 2 points starting at `first`, indices modulo the number of points.
+  Line Fit(int first, int count) const {
+    const int n = static_cast<int>(sums_.size()) - 1;
+    Sums t;
+    if (first + count <= n) {
+      t = sums_[first + count] - sums_[first];
+    } else {
+      t = (sums_[n] - sums_[first]) + sums_[first + count - n];
+    }
+    const double m = count;
+    const double mx = t.x / m;
+    const double my = t.y / m;
+    const double sxx = t.xx - m * mx * mx;
+    const double sxy = t.xy - m * mx * my;
+    const double syy = t.yy - m * my * my;
+    // Direction of the principal axis v1; v2 is perpendicular to it (4.10).
+    const double theta = 0.5 * std::atan2(2.0 * sxy, sxx - syy);
+    Line line;
+    line.direction = Eigen::Vector2d(std::cos(theta), std::sin(theta));
+    line.normal = Eigen::Vector2d(-line.direction.y(), line.direction.x());
+    line.a = line.normal.x() * mx + line.normal.y() * my;
+    return line;
+  }
+
+ private:
+  struct Sums {
+    double x = 0.0, y = 0.0, xx = 0.0, xy = 0.0, yy = 0.0;
+    Sums operator+(const Sums& o) const { return {x + o.x, y + o.y, xx + o.xx, xy + o.xy, yy + o.yy}; }
+    Sums operator-(const Sums& o) const { return {x - o.x, y - o.y, xx - o.xx, xy - o.xy, yy - o.yy}; }
+  };
+  std::vector<Sums> sums_;
+};
+
 // The merge test of split-and-merge: true when the `count` points starting at `first` (indices
 // modulo n) lie within d_perp of their own TLS line and have no gap along it above d_par.
-bool FitsOneLine(std::span<const Eigen::Vector2d> points, int first, int count,
-                 const SegmentExtractorOptions& options, std::vector<Eigen::Vector2d>& scratch) {
-  const LineSegment line = FitRun(points, first, count, scratch);
+bool FitsOneLine(std::span<const Eigen::Vector2d> points, const PointMoments& moments, int first,
+                 int count, const SegmentExtractorOptions& options) {
+  const int n = static_cast<int>(points.size());
+  const PointMoments::Line line = moments.Fit(first, count);
   for (int k = 0; k < count; ++k) {
-    if (std::abs(line.SignedDistance(scratch[k])) > options.d_perp_m) return false;
-    if (k + 1 < count && std::abs(line.v1.dot(scratch[k + 1] - scratch[k])) > options.d_par_m) {
+    const Eigen::Vector2d& p = points[(first + k) % n];
+    if (std::abs(line.Distance(p)) > options.d_perp_m) return false;
+    if (k + 1 < count &&
+        std::abs(line.direction.dot(points[(first + k + 1) % n] - p)) > options.d_par_m) {
       return false;
     }
   }
@@ -123,8 +178,8 @@ void Rotate(std::vector<Eigen::Vector2d>& points, std::vector<int>& sample_index
 // A point near a corner can lie within d_perp of both walls, and the split may give it to the
 // wrong one. Between two touching runs, hand boundary points over to the other run while they
 // are closer to its line than to their own.
-void RefineBoundaries(std::span<const Eigen::Vector2d> points, bool cyclic,
-                      std::vector<std::pair<int, int>>& runs, std::vector<Eigen::Vector2d>& scratch) {
+void RefineBoundaries(std::span<const Eigen::Vector2d> points, const PointMoments& moments,
+                      bool cyclic, std::vector<std::pair<int, int>>& runs) {
   constexpr int kMaxMoves = 8;
   const int n = static_cast<int>(points.size());
   const size_t pairs = cyclic && runs.size() > 2 ? runs.size() : runs.size() - 1;
@@ -132,18 +187,18 @@ void RefineBoundaries(std::span<const Eigen::Vector2d> points, bool cyclic,
     auto& a = runs[i];
     auto& b = runs[(i + 1) % runs.size()];
     if ((a.first + a.second) % n != b.first % n || a.second < 3 || b.second < 3) continue;
-    const LineSegment line_a = FitRun(points, a.first, a.second, scratch);
-    const LineSegment line_b = FitRun(points, b.first, b.second, scratch);
+    const PointMoments::Line line_a = moments.Fit(a.first, a.second);
+    const PointMoments::Line line_b = moments.Fit(b.first, b.second);
     for (int moves = 0; moves < kMaxMoves && a.second > 2; ++moves) {
       const Eigen::Vector2d& p = points[(a.first + a.second - 1) % n];
-      if (std::abs(line_b.SignedDistance(p)) >= std::abs(line_a.SignedDistance(p))) break;
+      if (std::abs(line_b.Distance(p)) >= std::abs(line_a.Distance(p))) break;
       --a.second;
       b.first = (b.first + n - 1) % n;
       ++b.second;
     }
     for (int moves = 0; moves < kMaxMoves && b.second > 2; ++moves) {
       const Eigen::Vector2d& p = points[b.first % n];
-      if (std::abs(line_a.SignedDistance(p)) >= std::abs(line_b.SignedDistance(p))) break;
+      if (std::abs(line_a.Distance(p)) >= std::abs(line_b.Distance(p))) break;
       ++a.second;
       b.first = (b.first + 1) % n;
       --b.second;
@@ -153,8 +208,9 @@ void RefineBoundaries(std::span<const Eigen::Vector2d> points, bool cyclic,
 
 // The split stage per group followed by the merge stage; returns the runs as (first, count).
 std::vector<std::pair<int, int>> SplitAndMerge(std::span<const Eigen::Vector2d> valid,
-                                               const SegmentExtractorOptions& options, bool cyclic,
-                                               std::vector<Eigen::Vector2d>& scratch) {
+                                               const PointMoments& moments,
+                                               const SegmentExtractorOptions& options,
+                                               bool cyclic) {
   const int n = static_cast<int>(valid.size());
   // Split per group; the last run of a group is not established but re-split together with the
   // next group (figure 4.6), so a wall is never cut at a group boundary.
@@ -184,7 +240,7 @@ std::vector<std::pair<int, int>> SplitAndMerge(std::span<const Eigen::Vector2d> 
     for (size_t i = 0; i + 1 < kept.size(); ++i) {
       const int count = kept[i].second + kept[i + 1].second;
       if (kept[i].first + kept[i].second == kept[i + 1].first &&
-          FitsOneLine(valid, kept[i].first, count, options, scratch)) {
+          FitsOneLine(valid, moments, kept[i].first, count, options)) {
         kept[i].second = count;
         kept.erase(kept.begin() + static_cast<std::ptrdiff_t>(i) + 1);
         merged = true;
@@ -193,8 +249,8 @@ std::vector<std::pair<int, int>> SplitAndMerge(std::span<const Eigen::Vector2d> 
   }
   if (cyclic && kept.size() >= 2 && kept.front().first == 0 &&
       kept.back().first + kept.back().second == n &&
-      FitsOneLine(valid, kept.back().first, kept.back().second + kept.front().second, options,
-                  scratch)) {
+      FitsOneLine(valid, moments, kept.back().first, kept.back().second + kept.front().second,
+                  options)) {
     kept.back().second += kept.front().second;
     kept.erase(kept.begin());
   }
@@ -302,15 +358,17 @@ absl::StatusOr<SegmentScan> ExtractSegments(const Scan& scan,
       }
     }
     Rotate(valid, sample_index, offset);
-    std::vector<std::pair<int, int>> kept = SplitAndMerge(valid, options, true, scratch);
+    std::vector<std::pair<int, int>> kept =
+        SplitAndMerge(valid, PointMoments(valid), options, /*cyclic=*/true);
     if (widest <= options.d_par_m * options.d_par_m && !kept.empty()) {
       const auto longest = std::max_element(
           kept.begin(), kept.end(), [](const auto& x, const auto& y) { return x.second < y.second; });
       Rotate(valid, sample_index, (longest->first + longest->second / 2) % n);
     }
   }
-  std::vector<std::pair<int, int>> kept = SplitAndMerge(valid, options, result.cyclic, scratch);
-  if (!kept.empty()) RefineBoundaries(valid, result.cyclic, kept, scratch);
+  const PointMoments moments(valid);
+  std::vector<std::pair<int, int>> kept = SplitAndMerge(valid, moments, options, result.cyclic);
+  if (!kept.empty()) RefineBoundaries(valid, moments, result.cyclic, kept);
   std::erase_if(kept, [&](const std::pair<int, int>& run) {
     return run.second < options.min_points;  // clutter
   });

@@ -1,0 +1,5 @@
+# The main job until the gRPC server lands: segment extraction on a recorded log.
+add_executable(panoloc-extract extract_main.cc)
+target_link_libraries(panoloc-extract PRIVATE panoloc::core panoloc::hw absl::flags
+  absl::flags_parse absl::flags_usage absl::str_format)
+panoloc_set_warnings(panoloc-extract)

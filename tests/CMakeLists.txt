@@ -11,8 +11,22 @@ endfunction()
 
 panoloc_add_test(core_test
   SOURCES
+    core/filters_test.cc
     core/line_segment_test.cc
     core/pose2_test.cc
     core/scan_test.cc
-  LIBS panoloc::core
+    core/segment_extractor_test.cc
+  LIBS panoloc::core panoloc::hw
+)
+
+panoloc_add_test(hw_test
+  SOURCES
+    hw/carmen_log_test.cc
+  LIBS panoloc::hw
+)
+
+panoloc_add_test(real_log_test
+  SOURCES
+    core/segment_extractor_real_logs_test.cc
+  LIBS panoloc::core panoloc::hw
 )
