@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <numbers>
 #include <span>
 #include <vector>
@@ -25,7 +26,14 @@ struct Run {
 class Splitter {
  public:
   Splitter(std::span<const Eigen::Vector2d> points, const SegmentExtractorOptions& options)
-      : points_(points), options_(options) {}
+      : points_(points),
+        options_(options),
+        d_par_sq_(options.d_par_m * options.d_par_m),
+        step_sq_(points.size(), 0.0) {
+    for (size_t u = 0; u + 1 < points.size(); ++u) {
+      step_sq_[u] = (points[u + 1] - points[u]).squaredNorm();
+    }
+  }
 
   // Splits [first, last] (figure 4.5) and appends the unsplittable runs in order. The recursion
   // of the thesis is run on an explicit stack, left part first, so that no input can exhaust the
@@ -64,7 +72,11 @@ class Splitter {
     int split_perp = -1;
     double max_perp = options_.d_perp_m;
     for (int u = first; u < last; ++u) {
-      if (std::abs(dir.dot(points_[u + 1] - points_[u])) > options_.d_par_m) return u;
+      // Only a step longer than d_par can have a component along the chord longer than d_par.
+      if (step_sq_[u] > d_par_sq_ &&
+          std::abs(dir.dot(points_[u + 1] - points_[u])) > options_.d_par_m) {
+        return u;
+      }
       if (u > first) {
         const double d = std::abs(normal.dot(points_[u] - a));
         if (d > max_perp) {
@@ -78,6 +90,8 @@ class Splitter {
 
   std::span<const Eigen::Vector2d> points_;
   const SegmentExtractorOptions& options_;
+  double d_par_sq_;
+  std::vector<double> step_sq_;  // squared distance from point u to point u + 1
   std::vector<Run> stack_;
 };
 
@@ -204,6 +218,29 @@ void RefineBoundaries(std::span<const Eigen::Vector2d> points, const PointMoment
       --b.second;
     }
   }
+}
+
+// The point of a cyclic sequence that lies deepest inside a straight stretch: the one closest to
+// the chord between its neighbours min_points before and after it, relative to the chord length.
+int StraightestPoint(std::span<const Eigen::Vector2d> points, const SegmentExtractorOptions& options) {
+  const int n = static_cast<int>(points.size());
+  const int k = std::max(1, std::min(options.min_points, (n - 1) / 2));
+  int best = 0;
+  double best_score = std::numeric_limits<double>::infinity();
+  for (int u = 0; u < n; ++u) {
+    const Eigen::Vector2d& before = points[(u - k + n) % n];
+    const Eigen::Vector2d& after = points[(u + k) % n];
+    const Eigen::Vector2d chord = after - before;
+    const double len = chord.norm();
+    if (len < 1e-9) continue;
+    const Eigen::Vector2d d = points[u] - before;
+    const double score = std::abs(chord.x() * d.y() - chord.y() * d.x()) / (len * len);
+    if (score < best_score) {
+      best_score = score;
+      best = u;
+    }
+  }
+  return best;
 }
 
 // The split stage per group followed by the merge stage; returns the runs as (first, count).
@@ -344,12 +381,11 @@ absl::StatusOr<SegmentScan> ExtractSegments(const Scan& scan,
 
   // A panoramic scan has no natural start. Start after the widest gap between cyclically
   // consecutive points, where a wall is least likely to continue. When even that gap is small (a
-  // closed room) the start may fall next to a corner and leave a fragment there, so the scan is
-  // split again starting in the middle of the longest line, whose halves the seam merge rejoins.
-  std::vector<Eigen::Vector2d> scratch;
-  int offset = 0;
+  // closed room) a start next to a corner would leave a fragment there, so start instead in the
+  // straightest stretch of wall, which the seam merge below rejoins.
   if (result.cyclic) {
     double widest = -1.0;
+    int offset = 0;
     for (int u = 0; u < n; ++u) {
       const double gap = (valid[(u + 1) % n] - valid[u]).squaredNorm();
       if (gap > widest) {
@@ -357,15 +393,10 @@ absl::StatusOr<SegmentScan> ExtractSegments(const Scan& scan,
         offset = (u + 1) % n;
       }
     }
+    if (widest <= options.d_par_m * options.d_par_m) offset = StraightestPoint(valid, options);
     Rotate(valid, sample_index, offset);
-    std::vector<std::pair<int, int>> kept =
-        SplitAndMerge(valid, PointMoments(valid), options, /*cyclic=*/true);
-    if (widest <= options.d_par_m * options.d_par_m && !kept.empty()) {
-      const auto longest = std::max_element(
-          kept.begin(), kept.end(), [](const auto& x, const auto& y) { return x.second < y.second; });
-      Rotate(valid, sample_index, (longest->first + longest->second / 2) % n);
-    }
   }
+  std::vector<Eigen::Vector2d> scratch;
   const PointMoments moments(valid);
   std::vector<std::pair<int, int>> kept = SplitAndMerge(valid, moments, options, result.cyclic);
   if (!kept.empty()) RefineBoundaries(valid, moments, result.cyclic, kept);
