@@ -16,6 +16,7 @@ include(PanolocWarnings)
 find_package(absl REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(ZLIB REQUIRED)
+find_package(SQLite3 REQUIRED)
 
 if(PANOLOC_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
@@ -25,6 +26,7 @@ endif()
 
 add_subdirectory(core)
 add_subdirectory(hw)
+add_subdirectory(storage)
 add_subdirectory(server)
 
 if(PANOLOC_BUILD_TESTS)

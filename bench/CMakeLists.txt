@@ -4,3 +4,7 @@ add_executable(extraction_bench extraction_bench.cc)
 target_link_libraries(extraction_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
 target_compile_definitions(extraction_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 panoloc_set_warnings(extraction_bench)
+
+add_executable(matcher_bench matcher_bench.cc)
+target_link_libraries(matcher_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
+panoloc_set_warnings(matcher_bench)

@@ -1,7 +1,15 @@
 add_library(panoloc_core
+  dp_matcher.cc
+  engine.cc
   filters.cc
+  graph_map.cc
   line_segment.cc
+  matcher_internal.cc
+  similarity.cc
   pose2.cc
+  reference_matcher.cc
+  relative_localization.cc
+  second_shift.cc
   segment_extractor.cc
   scan.cc
 )

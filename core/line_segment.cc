@@ -102,23 +102,15 @@ LineSegment TransformSegment(const LineSegment& segment, const Pose2& T_new_old)
   out.v2 = rot * segment.v2;
   out.start_point = T_new_old * segment.start_point;
   out.end_point = T_new_old * segment.end_point;
+  // The normal keeps the side from which the segment was observed, so a may become negative.
   out.a_m = out.v2.dot(out.mean);
-  if (out.a_m < 0.0) {
-    out.a_m = -out.a_m;
-    out.v2 = -out.v2;
-    out.v1 = -out.v1;
-  }
-  // Keep v1 pointing from start to end, counter-clockwise as seen from the new origin.
-  out.v1 = Eigen::Vector2d(-out.v2.y(), out.v2.x());
-  if ((out.end_point - out.start_point).dot(out.v1) < 0.0) {
-    std::swap(out.start_point, out.end_point);
-  }
   out.alpha_rad = NormalizeAngle(std::atan2(out.v2.y(), out.v2.x()));
-  out.rho_s_rad = std::atan2(out.start_point.y(), out.start_point.x());
-  double extent =
-      NormalizeAngle(std::atan2(out.end_point.y(), out.end_point.x()) - out.rho_s_rad);
-  if (extent < 0.0) extent += 2.0 * std::numbers::pi;
-  out.rho_e_rad = out.rho_s_rad + extent;
+  // Seen from the new origin the segment runs counter-clockwise from start to end when a >= 0
+  // and clockwise otherwise; rho_s is the angle of whichever end comes first counter-clockwise.
+  const double angle_start = std::atan2(out.start_point.y(), out.start_point.x());
+  const double angle_end = std::atan2(out.end_point.y(), out.end_point.x());
+  out.rho_s_rad = out.a_m >= 0.0 ? angle_start : angle_end;
+  out.rho_e_rad = out.rho_s_rad + std::abs(NormalizeAngle(angle_end - angle_start));
   return out;
 }
 

@@ -62,9 +62,10 @@ LineSegment FitLineSegment(std::span<const Eigen::Vector2d> points);
 
 // The same segment expressed in another frame: `T_new_old` maps points of the segment's current
 // frame into the new one. Mean, covariance, eigenvectors, end points and [a, alpha, rho_s, rho_e]
-// are transformed exactly; M, lambda1, lambda2 and the sample indices are unchanged. When the
-// line passes behind the new origin the normal is flipped to keep a >= 0, and start and end
-// point swap so that v1 still points from start to end, counter-clockwise.
+// are transformed exactly; M, lambda1, lambda2 and the sample indices are unchanged. The normal
+// v2 keeps pointing away from the sensor that observed the segment, so that the two faces of a
+// thin wall stay distinguishable; hence a_m = v2 . m may be negative in the new frame (the line
+// then passes behind the new origin as seen along v2).
 LineSegment TransformSegment(const LineSegment& segment, const Pose2& T_new_old);
 
 // A corner c_i(i+1) = [alpha_i, alpha_(i+1), r, rho] (4.12): the intersection of two successive

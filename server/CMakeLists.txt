@@ -3,3 +3,4 @@ add_executable(panoloc-extract extract_main.cc)
 target_link_libraries(panoloc-extract PRIVATE panoloc::core panoloc::hw absl::flags
   absl::flags_parse absl::flags_usage absl::str_format)
 panoloc_set_warnings(panoloc-extract)
+

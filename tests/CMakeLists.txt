@@ -11,10 +11,14 @@ endfunction()
 
 panoloc_add_test(core_test
   SOURCES
+    core/engine_test.cc
     core/filters_test.cc
+    core/graph_map_test.cc
     core/line_segment_test.cc
     core/pose2_test.cc
     core/scan_test.cc
+    core/similarity_test.cc
+    core/relative_localization_test.cc
     core/segment_extractor_test.cc
   LIBS panoloc::core panoloc::hw
 )
@@ -25,8 +29,23 @@ panoloc_add_test(hw_test
   LIBS panoloc::hw
 )
 
+panoloc_add_test(matcher_test
+  SOURCES
+    core/dp_matcher_test.cc
+    core/second_shift_test.cc
+  LIBS panoloc::core panoloc::hw
+)
+
 panoloc_add_test(real_log_test
   SOURCES
     core/segment_extractor_real_logs_test.cc
   LIBS panoloc::core panoloc::hw
+)
+
+panoloc_add_test(storage_test
+  SOURCES
+    storage/map_store_crash_test.cc
+    storage/map_store_test.cc
+    storage/scan_codec_test.cc
+  LIBS panoloc::storage
 )

@@ -82,5 +82,36 @@ TEST(FitLineSegmentTest, DegeneratePointsDoNotProduceNan) {
   EXPECT_TRUE(seg.v2.allFinite());
 }
 
+TEST(TransformSegmentTest, MatchesRefittingTransformedPoints) {
+  std::vector<Eigen::Vector2d> points;
+  for (int i = 0; i < 9; ++i) points.emplace_back(2.0 + 0.01 * (i % 3), -1.0 + 0.25 * i);
+  const LineSegment seg = FitLineSegment(points);
+  const Pose2 T_new_old(0.4, -0.3, 0.6);
+  std::vector<Eigen::Vector2d> moved;
+  for (const Eigen::Vector2d& p : points) moved.push_back(T_new_old * p);
+  const LineSegment refit = FitLineSegment(moved);
+  const LineSegment out = TransformSegment(seg, T_new_old);
+  EXPECT_NEAR(out.a_m, refit.a_m, 1e-12) << out.DebugString();
+  EXPECT_NEAR(NormalizeAngle(out.alpha_rad - refit.alpha_rad), 0.0, 1e-12);
+  EXPECT_NEAR((out.mean - refit.mean).norm(), 0.0, 1e-12);
+  EXPECT_NEAR((out.covariance - refit.covariance).norm(), 0.0, 1e-12);
+  EXPECT_NEAR(out.lambda2, refit.lambda2, 1e-15);
+  EXPECT_NEAR(out.rho_s_rad, refit.rho_s_rad, 1e-12);
+  EXPECT_NEAR(out.rho_e_rad, refit.rho_e_rad, 1e-12);
+}
+
+TEST(TransformSegmentTest, KeepsTheObservedFace) {
+  // A wall at x = 1 seen from the origin, moved into a frame whose origin lies beyond the wall:
+  // its normal must still point away from the original sensor (+x), so a becomes negative and the
+  // far face of the same wall, seen from the new origin, stays distinguishable.
+  std::vector<Eigen::Vector2d> points;
+  for (int i = 0; i < 5; ++i) points.emplace_back(1.0, -0.5 + 0.25 * i);
+  const LineSegment seg = FitLineSegment(points);
+  const LineSegment out = TransformSegment(seg, Pose2(-2.0, 0.0, 0.0));
+  EXPECT_NEAR(out.v2.x(), 1.0, 1e-12);
+  EXPECT_NEAR(out.a_m, -1.0, 1e-12);
+  EXPECT_LT(out.rho_s_rad, out.rho_e_rad);
+}
+
 }  // namespace
 }  // namespace panoloc::core

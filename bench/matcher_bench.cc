@@ -1,0 +1,125 @@
+// Benchmarks of the chapter-5 matcher. Run e.g.
+//   ./build/bench/matcher_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <vector>
+
+#include <benchmark/benchmark.h>
+
+#include "absl/base/internal/raw_logging.h"
+#include "core/dp_matcher.h"
+#include "core/pose2.h"
+#include "core/reference_matcher.h"
+#include "core/segment_extractor.h"
+#include "hw/polygon_world.h"
+
+namespace panoloc {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+constexpr int kSegments = 20;
+
+// A furnished 10 m x 8 m room, rich enough for about 20 segments per panoramic scan.
+hw::PolygonWorld BenchRoom() {
+  hw::PolygonWorld world;
+  world.AddPolyline({{0.0, 0.0}, {10.0, 0.0}, {10.0, 6.0}, {8.5, 8.0}, {3.0, 8.0}, {3.0, 6.5},
+                     {0.0, 6.5}},
+                    /*closed=*/true);
+  world.AddRectangle(0.0, 2.2, 0.6, 3.4);
+  world.AddRectangle(4.2, 0.0, 5.6, 0.5);
+  world.AddRectangle(6.2, 3.0, 7.0, 3.6);
+  world.AddRectangle(9.4, 1.0, 10.0, 1.8);
+  world.AddRectangle(2.0, 4.0, 2.6, 4.4);
+  world.AddRectangle(7.5, 6.2, 8.2, 6.6);
+  world.AddWall({1.2, 5.2}, {2.6, 5.6});
+  world.AddWall({4.5, 6.8}, {5.8, 7.5});
+  return world;
+}
+
+core::SegmentScan Render(const hw::PolygonWorld& world, const core::Pose2& pose,
+                         std::mt19937_64& rng) {
+  hw::RenderOptions render;
+  render.num_samples = 1440;
+  absl::StatusOr<core::Scan> scan = hw::RenderScan(world, pose, render, rng);
+  ABSL_RAW_CHECK(scan.ok(), "render failed");
+  absl::StatusOr<core::SegmentScan> segs = core::ExtractSegments(*scan, {});
+  ABSL_RAW_CHECK(segs.ok(), "extraction failed");
+  return *segs;
+}
+
+// Deterministically searches for scans with exactly kSegments segments around `center`.
+core::SegmentScan ScanWithSegments(const hw::PolygonWorld& world, uint64_t seed,
+                                   core::Pose2* pose_out) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> ux(1.0, 9.0), uy(1.0, 5.8), ua(-kPi, kPi);
+  for (int attempt = 0; attempt < 10000; ++attempt) {
+    const core::Pose2 pose(ux(rng), uy(rng), ua(rng));
+    core::SegmentScan scan = Render(world, pose, rng);
+    if (scan.size() == kSegments) {
+      if (pose_out != nullptr) *pose_out = pose;
+      return scan;
+    }
+  }
+  ABSL_RAW_LOG(FATAL, "no scan with %d segments found", kSegments);
+  return {};
+}
+
+struct Fixture {
+  core::SegmentScan test;
+  std::vector<core::SegmentScan> refs;
+  Fixture() {
+    const hw::PolygonWorld world = BenchRoom();
+    test = ScanWithSegments(world, 1, nullptr);
+    for (uint64_t t = 0; t < 20; ++t) refs.push_back(ScanWithSegments(world, 100 + t, nullptr));
+  }
+};
+
+const Fixture& GetFixture() {
+  static const Fixture* fixture = new Fixture();
+  return *fixture;
+}
+
+void BM_MatchScans20x20(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  const core::MatcherOptions options;
+  for (auto _ : state) {
+    core::MatchResult r = core::MatchScans(f.test, f.refs[0], options);
+    benchmark::DoNotOptimize(r);
+  }
+  const core::MatchResult r = core::MatchScans(f.test, f.refs[0], options);
+  state.counters["Q_max"] = r.q_max();
+  state.counters["locks"] = static_cast<double>(r.stats.locks);
+  state.counters["dp_runs"] = static_cast<double>(r.stats.dp_runs);
+  state.counters["gathered"] = static_cast<double>(r.stats.gathered_locks);
+  state.counters["modelled"] = static_cast<double>(r.stats.modelled_start_pairs);
+}
+BENCHMARK(BM_MatchScans20x20)->Unit(benchmark::kMillisecond);
+
+void BM_MatchScansExhaustive20x20(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  const core::MatcherOptions options;
+  for (auto _ : state) {
+    core::MatchResult r = core::MatchScansExhaustive(f.test, f.refs[0], options);
+    benchmark::DoNotOptimize(r);
+  }
+}
+BENCHMARK(BM_MatchScansExhaustive20x20)->Unit(benchmark::kMillisecond)->Iterations(1);
+
+void BM_MatchAgainst20References(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  const core::MatcherOptions options;
+  std::vector<const core::SegmentScan*> ptrs;
+  for (const core::SegmentScan& r : f.refs) ptrs.push_back(&r);
+  for (auto _ : state) {
+    std::vector<core::RankedMatch> ranked = core::MatchAgainstReferences(f.test, ptrs, options);
+    benchmark::DoNotOptimize(ranked);
+  }
+}
+BENCHMARK(BM_MatchAgainst20References)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace panoloc
+
+BENCHMARK_MAIN();

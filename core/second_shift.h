@@ -1,0 +1,44 @@
+#ifndef PANOLOC_CORE_SECOND_SHIFT_H_
+#define PANOLOC_CORE_SECOND_SHIFT_H_
+
+#include <Eigen/Core>
+
+#include "core/line_segment.h"
+
+namespace panoloc::core {
+
+// The second shift of the matching method (section 5.2, step 4; section 5.4). After the first
+// lock has turned and shifted the test scan so that l_i lies on l_j, one translatory degree of
+// freedom is left: sliding the test scan along l_j. xi_kl is the displacement along that line
+// that maximizes the similarity of the second pair (k, l) (5.16); its closed form (5.17) places
+// m_k and m_l on one straight line along the major principal axis of the pooled scatter
+// (M_k - 1) C_k + (M_l - 1) C_l. Equation (5.17) is written in a frame whose x axis is the shift
+// direction; this implementation is the same formula in frame-free form, with the two roots of
+// its quadratic taken through atan2 so that it stays finite for every input.
+struct SecondShift {
+  // xi_kl of (5.17), metres: the test scan is moved by -xi_m * direction. With d = m_k - m_l, in
+  // the frame (x along `direction`): xi = d_x + d_y [A/B + sgn(B) sqrt(1 + (A/B)^2)].
+  double xi_m = 0.0;
+  // False when the pooled major axis is within min_lock_angle_rad of the shift direction, i.e.
+  // (k, l) is (nearly) parallel to (i, j) and cannot bind the remaining degree of freedom: (5.17)
+  // then diverges (B -> 0). xi_m is then the thesis's boundary case xi = d_x (5.4): the means
+  // are aligned along the line, and the localization of such a hypothesis is at best partial.
+  bool well_conditioned = false;
+};
+
+// (5.17) on raw statistics: k is the test segment after the first lock (its mean and covariance
+// in the reference frame), l the reference segment, `direction` the unit direction of l_j along
+// which the test scan may still slide. `min_lock_angle_rad` in [0, pi/2).
+SecondShift OptimalSecondShift(const Eigen::Vector2d& mean_k, const Eigen::Matrix2d& covariance_k,
+                               int num_points_k, const Eigen::Vector2d& mean_l,
+                               const Eigen::Matrix2d& covariance_l, int num_points_l,
+                               const Eigen::Vector2d& direction, double min_lock_angle_rad);
+
+// The same for segments: `k_after_first_lock` is test segment k already transformed by the first
+// lock, `l` the reference segment.
+SecondShift OptimalSecondShift(const LineSegment& k_after_first_lock, const LineSegment& l,
+                               const Eigen::Vector2d& direction, double min_lock_angle_rad);
+
+}  // namespace panoloc::core
+
+#endif  // PANOLOC_CORE_SECOND_SHIFT_H_

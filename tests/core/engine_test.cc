@@ -1,0 +1,147 @@
+#include "core/engine.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "core/segment_extractor.h"
+#include "hw/polygon_world.h"
+
+namespace panoloc::core {
+namespace {
+
+constexpr double kDeg = 3.141592653589793 / 180.0;
+constexpr uint64_t kSeed = 7;
+
+class EngineTest : public ::testing::Test {
+ protected:
+  EngineTest() : world_(hw::MakeFurnishedRoom()), rng_(kSeed) {}
+
+  SegmentScan Shoot(const Pose2& T_world_sensor) {
+    absl::StatusOr<Scan> scan = hw::RenderScan(world_, T_world_sensor, {}, rng_);
+    EXPECT_TRUE(scan.ok()) << scan.status();
+    absl::StatusOr<SegmentScan> segments = ExtractSegments(*scan);
+    EXPECT_TRUE(segments.ok()) << segments.status();
+    return *segments;
+  }
+
+  // Truth in the frame of the first scan.
+  static Pose2 Truth(const Pose2& T_world_first, const Pose2& T_world_k) {
+    return T_world_first.inverse() * T_world_k;
+  }
+
+  static void ExpectNear(const Pose2& a, const Pose2& b, double tol_m, double tol_rad) {
+    EXPECT_LT((a.translation() - b.translation()).norm(), tol_m) << a << " vs " << b;
+    EXPECT_LT(std::abs(NormalizeAngle(a.phi() - b.phi())), tol_rad) << a << " vs " << b;
+  }
+
+  hw::PolygonWorld world_;
+  std::mt19937_64 rng_;
+  const Pose2 start_ = Pose2(3.0, 3.0, 0.2);
+};
+
+TEST(EngineOptionsTest, DefaultsArePinnedAndValid) {
+  EngineOptions o;
+  EXPECT_EQ(o.mode, EngineMode::kBestMatch);
+  EXPECT_EQ(o.max_references, 15);
+  EXPECT_EQ(o.min_similarity, 0.4);
+  EXPECT_EQ(o.new_node_similarity, 0.7);
+  EXPECT_EQ(o.new_node_distance_m, 1.5);
+  EXPECT_EQ(o.max_frame_sigma_m, 0.5);
+  EXPECT_TRUE(Validate(o).ok());
+  o.max_references = 0;
+  EXPECT_FALSE(Validate(o).ok());
+  EXPECT_FALSE(Engine::Create(o).ok());
+}
+
+TEST_F(EngineTest, BestMatchStandingStillStaysAtTheOrigin) {
+  absl::StatusOr<Engine> engine = Engine::Create({});
+  ASSERT_TRUE(engine.ok());
+  for (int k = 0; k < 8; ++k) {
+    absl::StatusOr<PoseEstimate> e = engine->Process(Shoot(start_));
+    ASSERT_TRUE(e.ok()) << e.status();
+    EXPECT_EQ(e->status, PoseStatus::kComplete) << e->DebugString();
+    EXPECT_EQ(e->frame, 0);
+    ExpectNear(e->pose, Pose2(), 0.01, 0.5 * kDeg);
+  }
+  EXPECT_EQ(engine->map().num_nodes(), 8);
+}
+
+TEST_F(EngineTest, ModesFollowAShortDriveAgainstGroundTruth) {
+  for (EngineMode mode : {EngineMode::kChained, EngineMode::kBestMatch, EngineMode::kMapping}) {
+    SCOPED_TRACE(static_cast<int>(mode));
+    EngineOptions options;
+    options.mode = mode;
+    absl::StatusOr<Engine> engine = Engine::Create(options);
+    ASSERT_TRUE(engine.ok());
+    for (int k = 0; k <= 10; ++k) {
+      const Pose2 truth_world = start_ * Pose2(0.2 * k, 0.05 * k, 2.0 * k * kDeg);
+      absl::StatusOr<PoseEstimate> e = engine->Process(Shoot(truth_world));
+      ASSERT_TRUE(e.ok()) << e.status();
+      ASSERT_EQ(e->status, PoseStatus::kComplete) << k << ": " << e->DebugString();
+      ExpectNear(e->pose, Truth(start_, truth_world), 0.05, 1.0 * kDeg);
+    }
+  }
+}
+
+TEST_F(EngineTest, MappingAddsSparseNodesAndLocalizeOnlyNeverChangesTheMap) {
+  EngineOptions options;
+  options.mode = EngineMode::kMapping;
+  absl::StatusOr<Engine> mapper = Engine::Create(options);
+  ASSERT_TRUE(mapper.ok());
+  for (int k = 0; k <= 12; ++k) {
+    ASSERT_TRUE(mapper->Process(Shoot(start_ * Pose2(0.2 * k, 0.0, 0.0))).ok());
+  }
+  const GraphMap& map = mapper->map();
+  EXPECT_EQ(map.num_frames(), 1);
+  EXPECT_LT(map.num_nodes(), 13);  // not every scan becomes a node
+  EXPECT_GE(map.num_nodes(), 2);   // 2.4 m exceed new_node_distance_m
+  EXPECT_EQ(map.num_edges(), map.num_nodes() - 1);
+  ASSERT_TRUE(map.ShortestRoute(0, map.LastNode()).ok());
+
+  options.mode = EngineMode::kLocalizeOnly;
+  absl::StatusOr<Engine> localizer = Engine::Create(options, map);
+  ASSERT_TRUE(localizer.ok());
+  const Pose2 here = start_ * Pose2(1.1, 0.1, 5 * kDeg);
+  absl::StatusOr<PoseEstimate> e = localizer->Process(Shoot(here));
+  ASSERT_TRUE(e.ok());
+  ASSERT_EQ(e->status, PoseStatus::kComplete) << e->DebugString();
+  ExpectNear(e->pose, Truth(start_, here), 0.05, 1.0 * kDeg);
+  EXPECT_FALSE(e->new_node.has_value());
+  EXPECT_EQ(localizer->map().num_nodes(), map.num_nodes());
+}
+
+TEST_F(EngineTest, LocalizeOnlyWithAnEmptyMapIsLost) {
+  EngineOptions options;
+  options.mode = EngineMode::kLocalizeOnly;
+  absl::StatusOr<Engine> engine = Engine::Create(options);
+  ASSERT_TRUE(engine.ok());
+  absl::StatusOr<PoseEstimate> e = engine->Process(Shoot(start_));
+  ASSERT_TRUE(e.ok());
+  EXPECT_EQ(e->status, PoseStatus::kLost);
+  EXPECT_TRUE(engine->map().empty());
+}
+
+TEST_F(EngineTest, RelocalizesGloballyWithoutPrior) {
+  GraphMap map;
+  Node first;
+  first.scan = Shoot(start_);
+  ASSERT_TRUE(map.AddInitialNode(first).ok());
+  Node second;
+  second.frame = 0;
+  second.pose = Pose2(1.5, 0.0, 0.0);
+  second.scan = Shoot(start_ * second.pose);
+  ASSERT_TRUE(map.AddNode(second).ok());
+  const Pose2 here = start_ * Pose2(1.2, -0.2, -20 * kDeg);
+  const RelocalizationResult result = Relocalize(Shoot(here), map, {});
+  ASSERT_FALSE(result.hypotheses.empty());
+  const PoseHypothesis& best = result.hypotheses.front();
+  EXPECT_EQ(best.node, 1);  // the nearer node matches better
+  EXPECT_EQ(best.status, LocalizationStatus::kComplete);
+  ExpectNear(best.pose, Truth(start_, here), 0.05, 1.0 * kDeg);
+  EXPECT_FALSE(result.ambiguous);
+}
+
+}  // namespace
+}  // namespace panoloc::core
