@@ -1,5 +1,6 @@
 #include "hw/polygon_world.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -15,43 +16,96 @@ double Cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
 
 }  // namespace
 
-void PolygonWorld::AddWall(const Eigen::Vector2d& start, const Eigen::Vector2d& end) {
-  walls_.push_back(Wall{start, end});
+absl::Status Validate(const Surface& surface) {
+  if (surface.kind != SurfaceKind::kDiffuse && surface.kind != SurfaceKind::kSpecular &&
+      surface.kind != SurfaceKind::kGlass) {
+    return absl::InvalidArgumentError("Surface.kind is not a known SurfaceKind");
+  }
+  if (!(surface.reflectivity >= 0.0 && surface.reflectivity <= 1.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("Surface.reflectivity must be in [0, 1], got %g", surface.reflectivity));
+  }
+  if (!(surface.roughness_m >= 0.0 && surface.roughness_m <= 0.05)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("Surface.roughness_m must be in [0, 0.05], got %g", surface.roughness_m));
+  }
+  return absl::OkStatus();
 }
 
-void PolygonWorld::AddPolyline(const std::vector<Eigen::Vector2d>& vertices, bool closed) {
-  for (size_t i = 0; i + 1 < vertices.size(); ++i) AddWall(vertices[i], vertices[i + 1]);
-  if (closed && vertices.size() > 2) AddWall(vertices.back(), vertices.front());
+void PolygonWorld::AddWall(const Eigen::Vector2d& start, const Eigen::Vector2d& end,
+                           const Surface& surface) {
+  walls_.push_back(Wall{start, end, surface});
 }
 
-void PolygonWorld::AddRectangle(double x0, double y0, double x1, double y1) {
-  AddPolyline({{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}}, /*closed=*/true);
+void PolygonWorld::AddPolyline(const std::vector<Eigen::Vector2d>& vertices, bool closed,
+                               const Surface& surface) {
+  for (size_t i = 0; i + 1 < vertices.size(); ++i) AddWall(vertices[i], vertices[i + 1], surface);
+  if (closed && vertices.size() > 2) AddWall(vertices.back(), vertices.front(), surface);
+}
+
+void PolygonWorld::AddRectangle(double x0, double y0, double x1, double y1,
+                                const Surface& surface) {
+  AddPolyline({{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}}, /*closed=*/true, surface);
+}
+
+void PolygonWorld::AddCircle(const Eigen::Vector2d& center, double radius_m, int segments,
+                             const Surface& surface) {
+  std::vector<Eigen::Vector2d> vertices;
+  const int n = std::max(3, segments);
+  for (int i = 0; i < n; ++i) {
+    const double a = 2.0 * std::numbers::pi * i / n;
+    vertices.push_back(center + radius_m * Eigen::Vector2d(std::cos(a), std::sin(a)));
+  }
+  AddPolyline(vertices, /*closed=*/true, surface);
+}
+
+void PolygonWorld::Append(const PolygonWorld& other) {
+  walls_.insert(walls_.end(), other.walls_.begin(), other.walls_.end());
+}
+
+RayHit PolygonWorld::Intersect(const Eigen::Vector2d& origin, const Eigen::Vector2d& direction,
+                               double max_range_m, int ignore_wall) const {
+  RayHit hit;
+  double best = std::numeric_limits<double>::infinity();
+  double best_s = 0.0;
+  for (size_t w = 0; w < walls_.size(); ++w) {
+    if (walls_[w].surface.kind == SurfaceKind::kGlass || static_cast<int>(w) == ignore_wall) {
+      continue;
+    }
+    // Solve origin + t * dir = start + s * edge for t >= 0 and s in [0, 1].
+    const Eigen::Vector2d edge = walls_[w].end - walls_[w].start;
+    const double denom = Cross(direction, edge);
+    if (std::abs(denom) < 1e-15) continue;  // parallel
+    const Eigen::Vector2d to_start = walls_[w].start - origin;
+    const double t = Cross(to_start, edge) / denom;
+    const double s = Cross(to_start, direction) / denom;
+    if (t > 1e-9 && s >= 0.0 && s <= 1.0 && t < best) {
+      best = t;
+      best_s = s;
+      hit.wall = static_cast<int>(w);
+    }
+  }
+  if (hit.wall < 0 || best > max_range_m) {
+    hit = RayHit{};
+    hit.range_m = std::numeric_limits<double>::infinity();
+    return hit;
+  }
+  const Wall& wall = walls_[hit.wall];
+  const Eigen::Vector2d edge = wall.end - wall.start;
+  const double length = edge.norm();
+  hit.range_m = best;
+  hit.point = origin + best * direction;
+  hit.along_m = best_s * length;
+  hit.cos_incidence = length > 0.0 ? std::abs(Cross(direction, edge)) / length : 1.0;
+  return hit;
 }
 
 double PolygonWorld::CastRay(const Eigen::Vector2d& origin, double angle_rad, double max_range_m,
                              int* hit_wall) const {
-  const Eigen::Vector2d dir(std::cos(angle_rad), std::sin(angle_rad));
-  double best = std::numeric_limits<double>::infinity();
-  int best_wall = -1;
-  for (size_t w = 0; w < walls_.size(); ++w) {
-    // Solve origin + t * dir = start + s * edge for t >= 0 and s in [0, 1].
-    const Eigen::Vector2d edge = walls_[w].end - walls_[w].start;
-    const double denom = Cross(dir, edge);
-    if (std::abs(denom) < 1e-15) continue;  // parallel
-    const Eigen::Vector2d to_start = walls_[w].start - origin;
-    const double t = Cross(to_start, edge) / denom;
-    const double s = Cross(to_start, dir) / denom;
-    if (t > 1e-9 && s >= 0.0 && s <= 1.0 && t < best) {
-      best = t;
-      best_wall = static_cast<int>(w);
-    }
-  }
-  if (best > max_range_m) {
-    best = std::numeric_limits<double>::infinity();
-    best_wall = -1;
-  }
-  if (hit_wall != nullptr) *hit_wall = best_wall;
-  return best;
+  const RayHit hit =
+      Intersect(origin, Eigen::Vector2d(std::cos(angle_rad), std::sin(angle_rad)), max_range_m);
+  if (hit_wall != nullptr) *hit_wall = hit.wall;
+  return hit.range_m;
 }
 
 PolygonWorld MakeFurnishedRoom() {

@@ -26,6 +26,12 @@ panoloc_add_test(core_test
 panoloc_add_test(hw_test
   SOURCES
     hw/carmen_log_test.cc
+    hw/platform_test.cc
+    hw/plrf_model_test.cc
+    hw/replay_scanner_test.cc
+    hw/scenario_test.cc
+    hw/sim_recording_test.cc
+    hw/sim_scanner_test.cc
   LIBS panoloc::hw
 )
 
