@@ -114,6 +114,12 @@ Eigen::Vector2d Scan::Point(int u) const {
 
 std::vector<Eigen::Vector2d> Scan::ValidPoints(std::vector<int>* indices) const {
   std::vector<Eigen::Vector2d> points;
+  ValidPoints(points, indices);
+  return points;
+}
+
+void Scan::ValidPoints(std::vector<Eigen::Vector2d>& points, std::vector<int>* indices) const {
+  points.clear();
   points.reserve(num_valid_);
   if (indices != nullptr) {
     indices->clear();
@@ -146,7 +152,6 @@ std::vector<Eigen::Vector2d> Scan::ValidPoints(std::vector<int>* indices) const 
     points.emplace_back(ranges_m_[u] * c, ranges_m_[u] * s);
     if (indices != nullptr) indices->push_back(u);
   }
-  return points;
 }
 
 std::string Scan::DebugString() const {

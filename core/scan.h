@@ -84,6 +84,8 @@ class Scan {
   // The valid samples in order, in Cartesian coordinates; `indices`, if given, receives the
   // sample index of each.
   std::vector<Eigen::Vector2d> ValidPoints(std::vector<int>* indices = nullptr) const;
+  // Same, into `points` (cleared first), reusing its capacity.
+  void ValidPoints(std::vector<Eigen::Vector2d>& points, std::vector<int>* indices) const;
 
   std::string DebugString() const;
 

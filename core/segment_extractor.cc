@@ -16,6 +16,16 @@ namespace {
 
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
 
+// Per-thread working storage, reused from one extraction to the next. Allocating and freeing the
+// O(N) buffers on every call makes the allocator return the memory to the system and take page
+// faults again on the next scan, which costs more than the extraction itself for 2344 samples.
+// `Tag` tells apart buffers of the same type that are alive at the same time.
+template <typename T, int Tag>
+std::vector<T>& ThreadBuffer() {
+  thread_local std::vector<T> buffer;
+  return buffer;
+}
+
 // A run [first, last] (inclusive) of consecutive valid points.
 struct Run {
   int first;
@@ -29,7 +39,9 @@ class Splitter {
       : points_(points),
         options_(options),
         d_par_sq_(options.d_par_m * options.d_par_m),
-        step_sq_(points.size(), 0.0) {
+        step_sq_(ThreadBuffer<double, 0>()),
+        stack_(ThreadBuffer<Run, 0>()) {
+    step_sq_.assign(points.size(), 0.0);
     for (size_t u = 0; u + 1 < points.size(); ++u) {
       step_sq_[u] = (points[u + 1] - points[u]).squaredNorm();
     }
@@ -91,8 +103,8 @@ class Splitter {
   std::span<const Eigen::Vector2d> points_;
   const SegmentExtractorOptions& options_;
   double d_par_sq_;
-  std::vector<double> step_sq_;  // squared distance from point u to point u + 1
-  std::vector<Run> stack_;
+  std::vector<double>& step_sq_;  // squared distance from point u to point u + 1
+  std::vector<Run>& stack_;
 };
 
 // Fits the TLS line to `count` points starting at `first` (indices modulo n).
@@ -116,7 +128,9 @@ class PointMoments {
     double Distance(const Eigen::Vector2d& p) const { return normal.dot(p) - a; }
   };
 
-  explicit PointMoments(std::span<const Eigen::Vector2d> points) : sums_(points.size() + 1) {
+  explicit PointMoments(std::span<const Eigen::Vector2d> points)
+      : sums_(ThreadBuffer<Sums, 0>()) {
+    sums_.assign(points.size() + 1, Sums{});
     for (size_t u = 0; u < points.size(); ++u) {
       const Eigen::Vector2d& p = points[u];
       sums_[u + 1] = sums_[u] + Sums{p.x(), p.y(), p.x() * p.x(), p.x() * p.y(), p.y() * p.y()};
@@ -153,7 +167,7 @@ class PointMoments {
     Sums operator+(const Sums& o) const { return {x + o.x, y + o.y, xx + o.xx, xy + o.xy, yy + o.yy}; }
     Sums operator-(const Sums& o) const { return {x - o.x, y - o.y, xx - o.xx, xy - o.xy, yy - o.yy}; }
   };
-  std::vector<Sums> sums_;
+  std::vector<Sums>& sums_;
 };
 
 // The merge test of split-and-merge: true when the `count` points starting at `first` (indices
@@ -374,8 +388,9 @@ absl::StatusOr<SegmentScan> ExtractSegments(const Scan& scan,
   result.sensor = scan.sensor();
   result.stamp_s = scan.stamp_s();
 
-  std::vector<int> sample_index;
-  std::vector<Eigen::Vector2d> valid = scan.ValidPoints(&sample_index);
+  std::vector<int>& sample_index = ThreadBuffer<int, 0>();
+  std::vector<Eigen::Vector2d>& valid = ThreadBuffer<Eigen::Vector2d, 0>();
+  scan.ValidPoints(valid, &sample_index);
   const int n = static_cast<int>(valid.size());
   if (n < options.min_points) return result;
 
@@ -396,7 +411,7 @@ absl::StatusOr<SegmentScan> ExtractSegments(const Scan& scan,
     if (widest <= options.d_par_m * options.d_par_m) offset = StraightestPoint(valid, options);
     Rotate(valid, sample_index, offset);
   }
-  std::vector<Eigen::Vector2d> scratch;
+  std::vector<Eigen::Vector2d>& scratch = ThreadBuffer<Eigen::Vector2d, 1>();
   const PointMoments moments(valid);
   std::vector<std::pair<int, int>> kept = SplitAndMerge(valid, moments, options, result.cyclic);
   if (!kept.empty()) RefineBoundaries(valid, moments, result.cyclic, kept);
