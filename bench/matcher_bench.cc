@@ -116,6 +116,13 @@ void BM_MatchAgainst20References(benchmark::State& state) {
     std::vector<core::RankedMatch> ranked = core::MatchAgainstReferences(f.test, ptrs, options);
     benchmark::DoNotOptimize(ranked);
   }
+  // References searched to the end (exact MatchScans results); the others provably stay below
+  // min_hypothesis_ratio times the best (dp_matcher.h).
+  int complete = 0;
+  for (const core::RankedMatch& r : core::MatchAgainstReferences(f.test, ptrs, options)) {
+    complete += r.complete ? 1 : 0;
+  }
+  state.counters["complete_refs"] = complete;
 }
 BENCHMARK(BM_MatchAgainst20References)->Unit(benchmark::kMillisecond);
 

@@ -39,15 +39,54 @@ struct Cell {
   // negative, and SegmentSimilarity then compares n_o . v2_p (dot0) with the flipped sign.
   double a0 = 0.0, a1 = 0.0, dot0 = 0.0;
   // (5.15): e(s) = v2* . (m_o(s) - m_p) = e0 + s gamma, b_go = w_p e, b_gp = -w_o e (5.14);
-  // po, pp are the principal-axis variances across g and so, sp those along it (5.12); sf_o,
-  // sf_p the factors M / (M - 1) of (5.13).
+  // po, pp are the principal-axis variances across g and so, sp those along it (5.12); k_o, k_p
+  // the factors of e^2 in (5.13), M_o / (M_o - 1) w_p^2 and M_p / (M_p - 1) w_o^2.
   double e0 = 0.0, gamma = 0.0;
-  double w_o = 0.5, w_p = 0.5, sf_o = 1.0, sf_p = 1.0;
+  double k_o = 0.0, k_p = 0.0;
   double po = 0.0, so = 0.0, pp = 0.0, sp = 0.0;
   // (5.9): A(s) = ga0 + s ga1, B^2 = gb2.
   double ga0 = 0.0, ga1 = 0.0, gb2 = 0.0;
   // Upper bound of q over all s (its value where b_go = b_gp = 0, resp. A = 0).
   double q_ub = 0.0;
+};
+
+// The shift- and rotation-independent part of a pair (o, p), computed once per call.
+struct PairConstants {
+  double w_o = 0.5;            // M_o / (M_o + M_p) of (5.10), 0.5 without points
+  double k_o = 0.0, k_p = 0.0;  // see Cell
+  // Rotation-invariant upper bound of q(o, p) over every transform (see MakePairConstants).
+  double q_bound = 1.0;
+};
+
+// A segment in the frame of (5.17) of the current first lock (x along l_j, y across it): its
+// mean and its scatter (M - 1) C, so that a second lock only adds two of these.
+struct ShiftFrameStats {
+  double mx = 0.0, my = 0.0;
+  double sxx = 0.0, syy = 0.0, sxy = 0.0;
+};
+
+ShiftFrameStats InShiftFrame(const Eigen::Vector2d& mean, const Eigen::Matrix2d& covariance,
+                             int num_points, const Eigen::Vector2d& ex) {
+  const Eigen::Vector2d ey(-ex.y(), ex.x());
+  const double w = std::max(num_points - 1, 0);
+  ShiftFrameStats f;
+  f.mx = ex.dot(mean);
+  f.my = ey.dot(mean);
+  f.sxx = w * ex.dot(covariance * ex);
+  f.syy = w * ey.dot(covariance * ey);
+  f.sxy = w * ex.dot(covariance * ey);
+  return f;
+}
+
+// (5.17) for test segment k after the first lock and reference segment l.
+SecondShift ShiftOfLock(const ShiftFrameStats& k, const ShiftFrameStats& l, double min_angle) {
+  return OptimalSecondShiftInFrame(k.mx - l.mx, k.my - l.my, k.sxx + l.sxx, k.syy + l.syy,
+                                   k.sxy + l.sxy, min_angle);
+}
+
+// An admitted pair of the current start pair before its cell is modelled.
+struct Admission {
+  int o = 0, p = 0, ro = 0, rp = 0;
 };
 
 // An active cell of one lock, in DP order.
@@ -65,8 +104,12 @@ constexpr int kPredB = -3;
 
 class FastMatcher {
  public:
-  FastMatcher(const SegmentScan& test, const SegmentScan& ref, const MatcherOptions& options)
-      : test_(test),
+  // `q_floor` >= 0: locks with Q below it need not be found (MatchAgainstReferences); 0 gives
+  // exactly the result of MatchScansExhaustive.
+  FastMatcher(const SegmentScan& test, const SegmentScan& ref, const MatcherOptions& options,
+              double q_floor = 0.0)
+      : q_floor_(q_floor),
+        test_(test),
         ref_(ref),
         options_(options),
         m_(test.size()),
@@ -91,8 +134,17 @@ class FastMatcher {
       }
       std::sort(list.begin(), list.end());
     }
+    pair_.resize(static_cast<size_t>(m_) * n_);
+    for (int o = 0; o < m_; ++o) {
+      for (int p = 0; p < n_; ++p) {
+        pair_[static_cast<size_t>(o) * n_ + p] =
+            MakePairConstants(test.segments[o], ref.segments[p]);
+      }
+    }
     mean0_.resize(m_);
     cov0_.resize(m_);
+    frame_o_.resize(m_);
+    frame_p_.resize(n_);
     normal0_.resize(m_);
     alpha0_.resize(m_);
     stamp_o_.assign(m_, 0);
@@ -100,6 +152,7 @@ class FastMatcher {
     max_o_.assign(m_, 0.0);
     max_p_.assign(n_, 0.0);
     cells_.reserve(static_cast<size_t>(m_) * n_);
+    admitted_.reserve(static_cast<size_t>(m_) * n_);
     locks_.reserve(static_cast<size_t>(m_) * n_);
     active_.reserve(static_cast<size_t>(m_) * n_);
   }
@@ -136,77 +189,120 @@ class FastMatcher {
   }
 
  private:
-  double Threshold() const { return options_.min_hypothesis_ratio * best_q_; }
+  // Locks below this Q are not needed: below min_hypothesis_ratio times the best so far they are
+  // dropped by FinalizeMatch anyway, and below q_floor_ the caller does not want them.
+  double Threshold() const {
+    return std::max(options_.min_hypothesis_ratio * best_q_, q_floor_);
+  }
+
+  // Smallest over all rotations of s_perp^2 / s_par^2 for a segment with covariance C (5.12):
+  // after any rotation the variances along and across g lie between the eigenvalues of C, so
+  // s_perp^2 >= lambda_min and s_par^2 <= lambda_max, and (5.13) only adds to s_perp^2.
+  static double MinSpreadRatio(const Eigen::Matrix2d& c) {
+    const double sxx = c(0, 0), syy = c(1, 1), sxy = 0.5 * (c(0, 1) + c(1, 0));
+    const double mid = 0.5 * (sxx + syy);
+    const double rad = std::sqrt(0.25 * (sxx - syy) * (sxx - syy) + sxy * sxy);
+    const double l_max = mid + rad;
+    const double l_min = mid - rad;
+    return l_max > 0.0 ? std::max(l_min, 0.0) / l_max : 0.0;
+  }
+
+  PairConstants MakePairConstants(const LineSegment& so, const LineSegment& sp) const {
+    PairConstants pc;
+    const double mo = std::max(so.num_points, 0);
+    const double mp = std::max(sp.num_points, 0);
+    pc.w_o = (mo + mp) > 0.0 ? mo / (mo + mp) : 0.5;
+    const double w_p = 1.0 - pc.w_o;
+    const double sf_o = so.num_points > 1 ? so.num_points / (so.num_points - 1.0) : 1.0;
+    const double sf_p = sp.num_points > 1 ? sp.num_points / (sp.num_points - 1.0) : 1.0;
+    pc.k_o = sf_o * w_p * w_p;
+    pc.k_p = sf_p * pc.w_o * pc.w_o;
+    if (statistical_) {
+      // q = 1 - r_max / r_th (5.15) with r^2 >= MinSpreadRatio for both segments, whatever the
+      // lock. The slack covers the rounding of the rotated covariances (sqrt of an absolute
+      // error of 1e-16 lambda_max); the bound only decides what is evaluated, never a value.
+      const double r2_min = std::max(MinSpreadRatio(so.covariance), MinSpreadRatio(sp.covariance));
+      pc.q_bound = std::min(1.0, 1.0 - std::sqrt(r2_min) / r_th_ + 1e-6);
+    }
+    return pc;
+  }
 
   // Collects P_ij in DP order (by re-sorted test index) into cells_ and returns the index of
-  // the cell (i, j), or -1 when the start pair is ruled out before any similarity is computed.
+  // the cell (i, j), or -1 when the start pair is ruled out before or after modelling its cells.
   int BuildCells(int i, int j, const FirstLock& first) {
     cells_.clear();
+    admitted_.clear();
     const double phi = pair_rotation_[static_cast<size_t>(i) * n_ + j];
     const double gate = options_.angle_gate_rad;
     const double slack = 1e-9;
-    const Eigen::Matrix2d rot = first.T0.rotation();
     ++stamp_;
-    int distinct_o = 0, distinct_p = 0;
-    int cell_a = -1;
+    // Rotation-invariant bound over all locks of (i, j): a path uses every test and every
+    // reference segment at most once, so Q <= the sum of the best q_bound per row (column).
+    double sum_o = 0.0, sum_p = 0.0;
     for (int ro = 0; ro < m_; ++ro) {
       const int o = cyclic_ ? (i + ro) % m_ : ro;
       const auto& list = by_rotation_[o];
       auto it = std::lower_bound(list.begin(), list.end(),
                                  std::pair<double, int>{phi - gate - slack, -1});
-      bool any = false;
+      double row_max = 0.0;
       for (; it != list.end() && it->first <= phi + gate + slack; ++it) {
         const int p = it->second;
-        if (!matcher_internal::Admitted(pair_rotation_[static_cast<size_t>(o) * n_ + p], phi,
-                                        gate)) {
-          continue;  // (5.2)
-        }
+        const size_t op = static_cast<size_t>(o) * n_ + p;
+        if (!matcher_internal::Admitted(pair_rotation_[op], phi, gate)) continue;  // (5.2)
         const int rp = cyclic_ ? (p - j + n_) % n_ : p;
         // In cyclic mode a cell in row or column 0 other than (i, j) lies on no path.
         if (cyclic_ && (ro == 0) != (rp == 0)) continue;
-        Cell c;
-        c.o = o;
-        c.p = p;
-        c.ro = ro;
-        c.rp = rp;
-        if (o == i && p == j) cell_a = static_cast<int>(cells_.size());
-        cells_.push_back(c);
-        any = true;
+        admitted_.push_back({o, p, ro, rp});
+        const double qb = pair_[op].q_bound;
+        row_max = std::max(row_max, qb);
         if (stamp_p_[p] != stamp_) {
           stamp_p_[p] = stamp_;
-          ++distinct_p;
+          max_p_[p] = 0.0;
+        }
+        if (qb > max_p_[p]) {
+          sum_p += qb - max_p_[p];
+          max_p_[p] = qb;
         }
       }
-      if (any) ++distinct_o;
+      sum_o += row_max;
     }
-    // A path uses every test and every reference segment at most once and q <= 1.
-    if (std::min(distinct_o, distinct_p) < Threshold()) return -1;
+    if (std::min(sum_o, sum_p) * (1.0 + 1e-9) < Threshold()) return -1;
 
-    // The test segments after the first lock, exactly as TransformSegment moves them.
+    // The test segments after the first lock, as TransformSegment moves them.
+    const Eigen::Matrix2d rot = first.T0.rotation();
+    const Eigen::Vector2d t0 = first.T0.translation();
     for (int o = 0; o < m_; ++o) {
-      const LineSegment& s = test_.segments[o];
-      mean0_[o] = first.T0 * s.mean;
-      cov0_[o] = rot * s.covariance * rot.transpose();
-      normal0_[o] = rot * s.v2;
+      const LineSegment& seg = test_.segments[o];
+      mean0_[o] = t0 + rot * seg.mean;
+      cov0_[o] = rot * seg.covariance * rot.transpose();
+      normal0_[o] = rot * seg.v2;
       if (!statistical_) alpha0_[o] = NormalizeAngle(std::atan2(normal0_[o].y(), normal0_[o].x()));
+      frame_o_[o] = InShiftFrame(mean0_[o], cov0_[o], seg.num_points, first.direction);
+    }
+    for (int p = 0; p < n_; ++p) {
+      const LineSegment& seg = ref_.segments[p];
+      frame_p_[p] = InShiftFrame(seg.mean, seg.covariance, seg.num_points, first.direction);
     }
     const Eigen::Vector2d& u = first.direction;
-    size_t kept = 0;
-    int new_a = -1;
-    for (size_t idx = 0; idx < cells_.size(); ++idx) {
-      Cell& c = cells_[kept];
-      if (kept != idx) c = cells_[idx];
-      if (!ModelCell(c, u)) continue;
-      if (static_cast<int>(idx) == cell_a) new_a = static_cast<int>(kept);
-      ++kept;
+    int cell_a = -1;
+    for (const Admission& ad : admitted_) {
+      Cell& c = cells_.emplace_back();
+      c.o = ad.o;
+      c.p = ad.p;
+      c.ro = ad.ro;
+      c.rp = ad.rp;
+      if (!ModelCell(c, u)) {
+        cells_.pop_back();
+        continue;
+      }
+      if (ad.o == i && ad.p == j) cell_a = static_cast<int>(cells_.size()) - 1;
     }
-    cells_.resize(kept);
-    if (new_a < 0) return -1;
+    if (cell_a < 0) return -1;
 
-    // Bound over all locks of this start pair: sum of the best q_ub per test (reference)
-    // segment.
+    // The same bound with the exact q_ub of the modelled cells.
     ++stamp_;
-    double sum_o = 0.0, sum_p = 0.0;
+    sum_o = 0.0;
+    sum_p = 0.0;
     for (const Cell& c : cells_) {
       if (stamp_o_[c.o] != stamp_) {
         stamp_o_[c.o] = stamp_;
@@ -226,12 +322,11 @@ class FastMatcher {
       }
     }
     if (std::min(sum_o, sum_p) < Threshold()) return -1;
-    return new_a;
+    return cell_a;
   }
 
   // Fills the closed-form model of cell c; false when q = 0 for every shift.
   bool ModelCell(Cell& c, const Eigen::Vector2d& u) const {
-    const LineSegment& so = test_.segments[c.o];
     const LineSegment& sp = ref_.segments[c.p];
     const Eigen::Vector2d& m0 = mean0_[c.o];
     const Eigen::Vector2d& n0 = normal0_[c.o];
@@ -242,14 +337,11 @@ class FastMatcher {
     double q_ub = 0.0;
     if (statistical_) {
       const Eigen::Matrix2d& cov_o = cov0_[c.o];
-      const double mo = std::max(so.num_points, 0);
-      const double mp = std::max(sp.num_points, 0);
-      c.w_o = (mo + mp) > 0.0 ? mo / (mo + mp) : 0.5;
-      c.w_p = 1.0 - c.w_o;
-      c.sf_o = so.num_points > 1 ? so.num_points / (so.num_points - 1.0) : 1.0;
-      c.sf_p = sp.num_points > 1 ? sp.num_points / (sp.num_points - 1.0) : 1.0;
+      const PairConstants& pc = pair_[static_cast<size_t>(c.o) * n_ + c.p];
+      c.k_o = pc.k_o;
+      c.k_p = pc.k_p;
       // g of (5.11): the same closed-form eigenvector as CombineSegments.
-      const Eigen::Matrix2d cstar = c.w_o * cov_o + c.w_p * sp.covariance;
+      const Eigen::Matrix2d cstar = pc.w_o * cov_o + (1.0 - pc.w_o) * sp.covariance;
       const double sxx = cstar(0, 0);
       const double syy = cstar(1, 1);
       const double sxy = 0.5 * (cstar(0, 1) + cstar(1, 0));
@@ -279,14 +371,21 @@ class FastMatcher {
       const double lim_o = r2_ * c.so - c.po;
       const double lim_p = r2_ * c.sp - c.pp;
       if (!(lim_o > 0.0) || !(lim_p > 0.0)) return false;
-      const double k_o = c.sf_o * c.w_p * c.w_p;
-      const double k_p = c.sf_p * c.w_o * c.w_o;
-      const double e2 = std::min(k_o > 0.0 ? lim_o / k_o : kInf, k_p > 0.0 ? lim_p / k_p : kInf);
+      const double k_o = c.k_o;
+      const double k_p = c.k_p;
+      // e^2 < min(lim_o / k_o, lim_p / k_p), the smaller ratio picked without dividing twice.
+      double e2 = kInf;
+      if (k_o > 0.0 && (!(k_p > 0.0) || lim_o * k_p <= lim_p * k_o)) {
+        e2 = lim_o / k_o;
+      } else if (k_p > 0.0) {
+        e2 = lim_p / k_p;
+      }
       if (std::isfinite(e2)) {
         const double e_max = std::sqrt(e2) * (1.0 + 1e-9) + 1e-12;
         if (c.gamma != 0.0) {
-          const double s1 = (-e_max - c.e0) / c.gamma;
-          const double s2 = (e_max - c.e0) / c.gamma;
+          const double inv_gamma = 1.0 / c.gamma;
+          const double s1 = (-e_max - c.e0) * inv_gamma;
+          const double s2 = (e_max - c.e0) * inv_gamma;
           lo = std::min(s1, s2);
           hi = std::max(s1, s2);
         } else if (!(std::abs(c.e0) < e_max)) {
@@ -346,10 +445,9 @@ class FastMatcher {
     if (!(dot > 0.0)) return 0.0;
     if (statistical_) {
       const double e = c.e0 + s * c.gamma;
-      const double b_go = c.w_p * e;
-      const double b_gp = -c.w_o * e;
-      const double s2po = c.po + c.sf_o * b_go * b_go;  // (5.13)
-      const double s2pp = c.pp + c.sf_p * b_gp * b_gp;
+      const double e2 = e * e;
+      const double s2po = c.po + c.k_o * e2;  // (5.13) with b_go = w_p e, b_gp = -w_o e (5.14)
+      const double s2pp = c.pp + c.k_p * e2;
       if (!(s2po < r2_ * c.so) || !(s2pp < r2_ * c.sp)) return 0.0;
       const double r2max = std::max(s2po / c.so, s2pp / c.sp);
       const double q = 1.0 - std::sqrt(r2max) / r_th_;  // (5.15)
@@ -377,10 +475,8 @@ class FastMatcher {
       if (b == cell_a) continue;
       const Cell& cb = cells_[b];
       if (!matcher_internal::LockOrderValid(cyclic_, i, j, cb.o, cb.p)) continue;
-      const SecondShift shift = OptimalSecondShift(
-          mean0_[cb.o], cov0_[cb.o], test_.segments[cb.o].num_points, ref_.segments[cb.p].mean,
-          ref_.segments[cb.p].covariance, ref_.segments[cb.p].num_points, first.direction,
-          options_.min_lock_angle_rad);  // (5.17)
+      const SecondShift shift =
+          ShiftOfLock(frame_o_[cb.o], frame_p_[cb.p], options_.min_lock_angle_rad);  // (5.17)
       const double s = -shift.xi_m;
       // The start pair and the second lock must themselves have q > 0 to be on a path.
       if (s < cb.lo || s > cb.hi || s < a.lo || s > a.hi) continue;
@@ -567,23 +663,25 @@ class FastMatcher {
     const FirstLock first =
         matcher_internal::MakeFirstLock(test_.segments[lock.i], ref_.segments[lock.j]);
     const double saved_best = best_q_;
+    const double saved_floor = q_floor_;
     best_q_ = 0.0;  // no pruning
+    q_floor_ = 0.0;
     const int cell_a = BuildCells(lock.i, lock.j, first);
     best_q_ = saved_best;
+    q_floor_ = saved_floor;
     path->clear();
     if (cell_a < 0) return;
     for (int b = 0; b < static_cast<int>(cells_.size()); ++b) {
       if (cells_[b].o != lock.k || cells_[b].p != lock.l) continue;
       const Cell& cb = cells_[b];
-      const SecondShift shift = OptimalSecondShift(
-          mean0_[cb.o], cov0_[cb.o], test_.segments[cb.o].num_points, ref_.segments[cb.p].mean,
-          ref_.segments[cb.p].covariance, ref_.segments[cb.p].num_points, first.direction,
-          options_.min_lock_angle_rad);
+      const SecondShift shift =
+          ShiftOfLock(frame_o_[cb.o], frame_p_[cb.p], options_.min_lock_angle_rad);
       EvaluateLock(cell_a, b, -shift.xi_m, -kInf, path);
       return;
     }
   }
 
+  double q_floor_;
   const SegmentScan& test_;
   const SegmentScan& ref_;
   const MatcherOptions& options_;
@@ -597,8 +695,11 @@ class FastMatcher {
   std::vector<double> pair_rotation_;
   std::vector<Eigen::Vector2d> mean0_;
   std::vector<Eigen::Matrix2d> cov0_;
+  std::vector<ShiftFrameStats> frame_o_, frame_p_;
   std::vector<Eigen::Vector2d> normal0_;
   std::vector<double> alpha0_;
+  std::vector<PairConstants> pair_;
+  std::vector<Admission> admitted_;
   std::vector<Cell> cells_;
   std::vector<Active> active_;
   struct PendingLock {
@@ -714,16 +815,32 @@ std::vector<RankedMatch> MatchAgainstReferences(const SegmentScan& test,
                                                 std::span<const SegmentScan* const> refs,
                                                 const MatcherOptions& options) {
   ABSL_RAW_CHECK(Validate(options).ok(), "invalid MatcherOptions");
+  // Work shared across the references: with rho = min_hypothesis_ratio and B the best Q_max
+  // found so far, a reference whose Q_max is >= rho B_final needs only its locks with
+  // Q >= rho Q_max >= rho^2 B, so each reference is searched with the floor rho^2 B (see
+  // RankedMatch::complete). The floor never exceeds what the reference's own pruning
+  // (rho times its best so far) would need, so it can only save work.
+  const double rho = options.min_hypothesis_ratio;
   std::vector<RankedMatch> ranked;
   ranked.reserve(refs.size());
   const SegmentScan empty;
+  double best = 0.0;
   for (size_t t = 0; t < refs.size(); ++t) {
     RankedMatch r;
     r.ref_index = static_cast<int>(t);
-    r.result = MatchScans(test, refs[t] != nullptr ? *refs[t] : empty, options);
+    FastMatcher matcher(test, refs[t] != nullptr ? *refs[t] : empty, options, rho * rho * best);
+    r.result = matcher.Run();
+    best = std::max(best, r.result.q_max());
     ranked.push_back(std::move(r));
   }
-  // (5.28): the most similar reference first.
+  // B is now the exact best Q_max (its reference's best lock is above every floor). A reference
+  // found below rho B has its true Q_max below rho B too: had it been >= rho B, its search would
+  // have been exact.
+  for (RankedMatch& r : ranked) {
+    r.complete = r.result.q_max() >= rho * best;
+    r.q_max_bound = r.complete ? r.result.q_max() : rho * best;
+  }
+  // (5.28): the most similar reference first. Complete references rank above all others.
   std::stable_sort(ranked.begin(), ranked.end(), [](const RankedMatch& a, const RankedMatch& b) {
     return a.q_max() > b.q_max();
   });

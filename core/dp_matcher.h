@@ -133,12 +133,23 @@ MatchResult MatchScans(const SegmentScan& test, const SegmentScan& ref,
 // One reference of a set L_ref (5.18) and its match with the test scan.
 struct RankedMatch {
   int ref_index = -1;  // index into the span given to MatchAgainstReferences
+  // With `complete`, exactly MatchScans(test, reference). Otherwise the hypotheses found are
+  // genuine (each with its exact Q and P_opt) but the search stopped early, so better ones of
+  // this reference may be missing; q_max() is then only a lower bound of its Q_max.
   MatchResult result;
+  // Always true for every reference whose Q_max is >= min_hypothesis_ratio times the best
+  // reference's Q_max (those are the serious candidates); may be false below.
+  bool complete = true;
+  // Upper bound of this reference's Q_max: q_max() when complete, else min_hypothesis_ratio
+  // times the best reference's Q_max.
+  double q_max_bound = 0.0;
   double q_max() const { return result.q_max(); }
 };
 
 // Matches `test` against every reference and ranks them by Q_max, best first (5.28); ties keep
-// the input order. Null entries are treated as empty scans.
+// the input order. Null entries are treated as empty scans. Work is shared across the set: a
+// reference that provably stays below min_hypothesis_ratio times the best one is not searched
+// to the end (`complete` = false); those rank after all complete ones, by what was found.
 std::vector<RankedMatch> MatchAgainstReferences(const SegmentScan& test,
                                                 std::span<const SegmentScan* const> refs,
                                                 const MatcherOptions& options);

@@ -1,9 +1,11 @@
 #include "core/engine.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <span>
 #include <utility>
 
 #include "absl/base/internal/raw_logging.h"
@@ -29,12 +31,13 @@ PoseStatus ToPoseStatus(LocalizationStatus s) {
 }
 
 // The pose of the test scan in the reference node's frame: X_node * T_ref_test (6.28)-(6.30).
-PoseHypothesis MakeHypothesis(const Node& node, const SegmentScan& test, const MatchHypothesis& h) {
+PoseHypothesis MakeHypothesis(const Node& node, const SegmentScan& test, const MatchHypothesis& h,
+                              const Eigen::Matrix3d& scan_noise) {
   PoseHypothesis p;
   p.node = node.id;
   p.frame = node.frame;
-  const PoseWithCovariance X =
-      Concatenate({node.pose, node.covariance}, {h.relative.T_ref_test, h.relative.covariance});
+  const PoseWithCovariance X = Concatenate({node.pose, node.covariance},
+                                           {h.relative.T_ref_test, h.relative.covariance + scan_noise});
   p.pose = X.pose;
   p.covariance = X.covariance;
   p.status = h.relative.status;
@@ -47,6 +50,147 @@ double MaxTranslationSigma(const Eigen::Matrix3d& covariance) {
   const Eigen::Matrix2d c = covariance.topLeftCorner<2, 2>();
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(0.5 * (c + c.transpose()));
   return std::sqrt(std::max(0.0, solver.eigenvalues().maxCoeff()));
+}
+
+// The covariance of a displacement due to the errors common to all points of each of its two
+// scans (EngineOptions::scan_angle_offset_sigma_steps, scan_range_drift_sigma_m). A
+// perturbation that moves segment l of one scan along its normal by delta_l shifts the
+// translation of the least squares (6.12) by (sum w v_p v_p^T)^+ sum w v_p delta_l over the
+// pairs, weighted here by the number of points. A range offset delta moves each segment by
+// delta times the cosine of its incidence; a warp kappa of the angles, growing linearly from
+// -kappa / 2 at the first sample to kappa / 2 at the last, moves it tangentially by
+// r (u - 1/2) kappa, u the position of its mean in the turn.
+Eigen::Matrix3d ScanNoise(const EngineOptions& o, const SegmentScan& test, const SegmentScan& ref,
+                          std::span<const SegmentPair> pairs) {
+  Eigen::Matrix3d c = Eigen::Matrix3d::Zero();
+  auto step = [](const SegmentScan& s) { return s.sensor.angular_resolution_rad; };
+  auto offset_sigma = [&](const SegmentScan& s) {
+    return step(s) > 0.0 ? o.scan_angle_offset_sigma_steps * step(s) : 0.0;
+  };
+  for (const SegmentScan* s : {&test, &ref}) {
+    // The mean of two independent offsets.
+    const double sigma =
+        step(*s) > 0.0 ? offset_sigma(*s) / std::sqrt(2.0) : o.scan_heading_sigma_rad;
+    c(2, 2) += sigma * sigma;
+  }
+  Eigen::Matrix2d normal = Eigen::Matrix2d::Zero();
+  for (const SegmentPair& pair : pairs) {
+    if (pair.ref < 0 || pair.ref >= ref.size() || pair.test < 0 || pair.test >= test.size()) {
+      continue;
+    }
+    const LineSegment& l = ref.segments[pair.ref];
+    normal += l.num_points * l.v2 * l.v2.transpose();
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(normal);
+  const Eigen::Vector2d lambda = solver.eigenvalues();
+  if (!(lambda.maxCoeff() > 0.0)) return c;
+  Eigen::Matrix2d pseudo_inverse = Eigen::Matrix2d::Zero();
+  for (int i = 0; i < 2; ++i) {
+    if (lambda(i) > 1e-6 * lambda.maxCoeff()) {
+      pseudo_inverse += solver.eigenvectors().col(i) * solver.eigenvectors().col(i).transpose() /
+                        lambda(i);
+    }
+  }
+  // Normal displacement of a segment per unit range offset and per unit warp.
+  auto drift_and_warp = [](const SegmentScan& s, const LineSegment& l) -> Eigen::Vector2d {
+    const double range = l.mean.norm();
+    if (!(range > 0.0)) return Eigen::Vector2d::Zero();
+    const Eigen::Vector2d beam = l.mean / range;
+    const Eigen::Vector2d tangent(-beam.y(), beam.x());
+    double warp = 0.0;
+    const double step = s.sensor.angular_resolution_rad;
+    if (step > 0.0 && s.sensor.IsPanoramic()) {
+      const double n = std::max(1.0, std::round(2.0 * 3.141592653589793 / step));
+      double mid = 0.5 * (l.first_index + l.last_index);
+      if (l.last_index < l.first_index) mid = std::fmod(mid + 0.5 * n, n);
+      warp = range * (mid / n - 0.5) * l.v2.dot(tangent);
+    }
+    return Eigen::Vector2d(std::abs(l.v2.dot(beam)), warp);
+  };
+  Eigen::Matrix2d drift_test = Eigen::Matrix2d::Zero(), drift_ref = Eigen::Matrix2d::Zero();
+  // Columns: shift per unit range offset, per unit warp.
+  for (const SegmentPair& pair : pairs) {
+    if (pair.ref < 0 || pair.ref >= ref.size() || pair.test < 0 || pair.test >= test.size()) {
+      continue;
+    }
+    const LineSegment& lr = ref.segments[pair.ref];
+    const double w = lr.num_points;
+    const Eigen::Vector2d dt = drift_and_warp(test, test.segments[pair.test]);
+    const Eigen::Vector2d dr = drift_and_warp(ref, lr);
+    drift_test += w * lr.v2 * dt.transpose();
+    drift_ref += w * lr.v2 * dr.transpose();
+  }
+  drift_test = pseudo_inverse * drift_test;
+  drift_ref = pseudo_inverse * drift_ref;
+  auto variances = [&](const SegmentScan& s) {
+    const double kappa = offset_sigma(s) * std::sqrt(2.0);  // difference of two offsets
+    Eigen::Matrix2d v = Eigen::Matrix2d::Zero();
+    v(0, 0) = o.scan_range_drift_sigma_m * o.scan_range_drift_sigma_m;
+    v(1, 1) = kappa * kappa;
+    return v;
+  };
+  c.topLeftCorner<2, 2>() = drift_test * variances(test) * drift_test.transpose() +
+                            drift_ref * variances(ref) * drift_ref.transpose();
+  return c;
+}
+
+// The direction the segments of a match constrain least: the eigenvector of the smallest
+// eigenvalue of sum w v_p v_p^T over the reference segments of its pairs (w = number of points),
+// in the frame of `node`'s frame, with the ratio of the larger to the smaller eigenvalue.
+std::pair<Eigen::Vector2d, double> LeastConstrained(const Node& node, const MatchHypothesis& h) {
+  Eigen::Matrix2d normal = Eigen::Matrix2d::Zero();
+  for (const SegmentPair& pair : h.pairs) {
+    if (pair.ref < 0 || pair.ref >= node.scan.size()) continue;
+    const LineSegment& l = node.scan.segments[pair.ref];
+    normal += l.num_points * l.v2 * l.v2.transpose();
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(normal);
+  const Eigen::Vector2d lambda = solver.eigenvalues();  // ascending
+  const double ratio = lambda(0) > 0.0 ? lambda(1) / lambda(0)
+                                       : std::numeric_limits<double>::infinity();
+  return {node.pose.rotation() * solver.eigenvectors().col(0), ratio};
+}
+
+// When the hypotheses within ambiguity_ratio of the best Q that differ from the chosen one only
+// by translation (same rotation within distinct_rotation_rad) all lie on one line through it
+// (across it by at most distinct_translation_m) that runs along `weak` (the direction the
+// segments constrain least, within 20 degrees), the unit direction of that line.
+std::optional<Eigen::Vector2d> AliasedAlongLine(const std::vector<PoseHypothesis>& candidates,
+                                                const std::vector<size_t>& order, size_t chosen,
+                                                const MatcherOptions& mo,
+                                                const Eigen::Vector2d& weak) {
+  const PoseHypothesis& c = candidates[chosen];
+  const double best_q = candidates[order.front()].q;
+  std::vector<Eigen::Vector2d> offsets;
+  for (size_t i : order) {
+    const PoseHypothesis& h = candidates[i];
+    if (h.q < mo.ambiguity_ratio * best_q) break;
+    if (i == chosen || h.frame != c.frame) continue;
+    if (std::abs(NormalizeAngle(h.pose.phi() - c.pose.phi())) > mo.distinct_rotation_rad) continue;
+    const Eigen::Vector2d d = h.pose.translation() - c.pose.translation();
+    if (d.norm() > mo.distinct_translation_m) offsets.push_back(d);
+  }
+  if (offsets.empty()) return std::nullopt;
+  const double max_angle_cos = std::cos(20.0 * 3.141592653589793 / 180.0);
+  for (const Eigen::Vector2d& d : offsets) {
+    if (std::abs(weak.dot(d)) < max_angle_cos * d.norm()) return std::nullopt;
+    if (std::abs(weak.x() * d.y() - weak.y() * d.x()) > mo.distinct_translation_m) {
+      return std::nullopt;
+    }
+  }
+  return weak;
+}
+
+// A scalar size of a pose covariance: the translational variance plus the rotational one
+// weighted as a displacement at 1 m, m^2.
+double CovarianceSize(const Eigen::Matrix3d& c) { return c(0, 0) + c(1, 1) + c(2, 2); }
+
+// Squared Mahalanobis distance of `pose` from the prediction, the angle wrapped.
+double MahalanobisSquared(const Pose2& pose, const PoseWithCovariance& predicted) {
+  const Eigen::Vector3d e(pose.x() - predicted.pose.x(), pose.y() - predicted.pose.y(),
+                          NormalizeAngle(pose.phi() - predicted.pose.phi()));
+  const Eigen::Matrix3d c = 0.5 * (predicted.covariance + predicted.covariance.transpose());
+  return e.dot(c.ldlt().solve(e));
 }
 
 bool Distinct(const PoseHypothesis& a, const PoseHypothesis& b, const MatcherOptions& m) {
@@ -69,6 +213,13 @@ absl::Status Validate(const EngineOptions& o) {
   if (!(o.new_node_distance_m > 0.0) || !std::isfinite(o.new_node_distance_m)) {
     return absl::InvalidArgumentError("new_node_distance_m must be finite and > 0");
   }
+  if (!(o.motion_sigma_m > 0.0) || !(o.motion_sigma_rad > 0.0) || !std::isfinite(o.motion_sigma_m) ||
+      !std::isfinite(o.motion_sigma_rad)) {
+    return absl::InvalidArgumentError("motion sigmas must be finite and > 0");
+  }
+  if (!(o.recognition_similarity > 0.0 && o.recognition_similarity <= 1.0)) {
+    return absl::InvalidArgumentError("recognition_similarity must be in (0, 1]");
+  }
   if (!(o.max_frame_sigma_m > 0.0)) {
     return absl::InvalidArgumentError("max_frame_sigma_m must be > 0");
   }
@@ -76,6 +227,24 @@ absl::Status Validate(const EngineOptions& o) {
     return absl::InvalidArgumentError("min_segments_for_node must be >= 2");
   }
   if (o.num_alternatives < 0) return absl::InvalidArgumentError("num_alternatives must be >= 0");
+  if (!(o.scan_angle_offset_sigma_steps >= 0.0) ||
+      !std::isfinite(o.scan_angle_offset_sigma_steps) ||
+      !(o.scan_heading_sigma_rad >= 0.0) || !(o.scan_range_drift_sigma_m >= 0.0) ||
+      !std::isfinite(o.scan_heading_sigma_rad) || !std::isfinite(o.scan_range_drift_sigma_m)) {
+    return absl::InvalidArgumentError("scan sigmas must be finite and >= 0");
+  }
+  if (!(o.equal_match_ratio > 0.0 && o.equal_match_ratio <= 1.0)) {
+    return absl::InvalidArgumentError("equal_match_ratio must be in (0, 1]");
+  }
+  if (!(o.odometry_translation_error >= 0.0) || !(o.odometry_rotation_error >= 0.0) ||
+      !(o.odometry_rotation_error_rad_per_m >= 0.0) || !(o.odometry_min_sigma_m > 0.0) ||
+      !(o.odometry_min_sigma_rad > 0.0) || !std::isfinite(o.odometry_translation_error) ||
+      !std::isfinite(o.odometry_rotation_error) ||
+      !std::isfinite(o.odometry_rotation_error_rad_per_m) || !std::isfinite(o.odometry_min_sigma_m) ||
+      !std::isfinite(o.odometry_min_sigma_rad)) {
+    return absl::InvalidArgumentError(
+        "odometry error fractions must be finite and >= 0, the minimum sigmas finite and > 0");
+  }
   switch (o.mode) {
     case EngineMode::kChained:
     case EngineMode::kBestMatch:
@@ -115,10 +284,28 @@ absl::StatusOr<Engine> Engine::Create(const EngineOptions& options, GraphMap map
   return engine;
 }
 
-std::vector<NodeId> Engine::SelectReferences() const {
+std::optional<PoseWithCovariance> Engine::Predict(const std::optional<Pose2>& odometry) const {
+  if (!options_.use_odometry || !have_pose_ || !odometry.has_value() ||
+      !last_odometry_.has_value()) {
+    return std::nullopt;
+  }
+  const Pose2 delta = last_odometry_->inverse() * *odometry;
+  const double distance = delta.translation().norm();
+  const double s_t = options_.odometry_min_sigma_m + options_.odometry_translation_error * distance;
+  const double s_r = options_.odometry_min_sigma_rad +
+                     options_.odometry_rotation_error * std::abs(delta.phi()) +
+                     options_.odometry_rotation_error_rad_per_m * distance;
+  const Eigen::Matrix3d c_delta = Eigen::Vector3d(s_t * s_t, s_t * s_t, s_r * s_r).asDiagonal();
+  return Concatenate(pose_, {delta, c_delta});  // (6.28)-(6.30)
+}
+
+std::vector<NodeId> Engine::SelectReferences(
+    const std::optional<PoseWithCovariance>& predicted) const {
   if (have_pose_) {
+    const Eigen::Vector2d at =
+        predicted.has_value() ? predicted->pose.translation() : pose_.pose.translation();
     absl::StatusOr<std::vector<NodeId>> near =
-        map_.NearestNodes(frame_, pose_.pose.translation(), options_.max_references);
+        map_.NearestNodes(frame_, at, options_.max_references);
     if (near.ok() && !near->empty()) return *std::move(near);
   }
   std::vector<NodeId> ids = map_.NodeIds();
@@ -176,7 +363,10 @@ absl::Status Engine::Link(NodeId from, NodeId to, bool topological, PoseEstimate
 }
 
 absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
-                                             const std::optional<Scan>& raw) {
+                                             const std::optional<Scan>& raw,
+                                             const std::optional<Pose2>& odometry) {
+  const std::optional<PoseWithCovariance> predicted = Predict(odometry);
+  if (odometry.has_value()) last_odometry_ = odometry;
   PoseEstimate estimate;
   const MatcherOptions& mo = options_.matcher;
 
@@ -190,7 +380,8 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
       estimate.frame = frame_;
       return estimate;
     }
-    const MatchResult match = MatchScans(scan, *previous_scan_, mo);
+    const SegmentScan reference = *std::move(previous_scan_);
+    const MatchResult match = MatchScans(scan, reference, mo);
     previous_scan_ = scan;
     estimate.frame = frame_;
     if (match.empty() || match.hypotheses.front().relative.status == LocalizationStatus::kFailed) {
@@ -200,8 +391,26 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
       estimate.covariance = pose_.covariance;
       return estimate;
     }
-    const MatchHypothesis& best = match.hypotheses.front();
-    pose_ = Concatenate(pose_, {best.relative.T_ref_test, best.relative.covariance});
+    const MatchHypothesis* chosen = &match.hypotheses.front();
+    if (predicted.has_value() && match.ambiguous) {
+      // The odometry resolves the ambiguity (5.1.2): the near-equal hypothesis closest to it.
+      double best_d2 = std::numeric_limits<double>::infinity();
+      for (const MatchHypothesis& h : match.hypotheses) {
+        if (h.q < mo.ambiguity_ratio * match.q_max()) break;
+        if (h.relative.status == LocalizationStatus::kFailed) continue;
+        const PoseWithCovariance x =
+            Concatenate(pose_, {h.relative.T_ref_test, h.relative.covariance});
+        const double d2 = MahalanobisSquared(x.pose, *predicted);
+        if (d2 < best_d2) {
+          best_d2 = d2;
+          chosen = &h;
+        }
+      }
+    }
+    const MatchHypothesis& best = *chosen;
+    pose_ = Concatenate(pose_, {best.relative.T_ref_test,
+                                best.relative.covariance +
+                                    ScanNoise(options_, scan, reference, best.pairs)});
     estimate.status = ToPoseStatus(best.relative.status);
     estimate.pose = pose_.pose;
     estimate.covariance = pose_.covariance;
@@ -230,7 +439,7 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   }
 
   // Match against the references (5.18, 5.28) and collect every usable hypothesis.
-  const std::vector<NodeId> refs = SelectReferences();
+  const std::vector<NodeId> refs = SelectReferences(predicted);
   std::vector<const SegmentScan*> ref_scans;
   ref_scans.reserve(refs.size());
   for (NodeId id : refs) ref_scans.push_back(&map_.FindNode(id)->scan);
@@ -241,7 +450,8 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   for (const RankedMatch& r : ranked) {
     const Node& node = *map_.FindNode(refs[r.ref_index]);
     for (const MatchHypothesis& h : r.result.hypotheses) {
-      PoseHypothesis p = MakeHypothesis(node, scan, h);
+      PoseHypothesis p =
+          MakeHypothesis(node, scan, h, ScanNoise(options_, scan, node.scan, h.pairs));
       if (p.status == LocalizationStatus::kFailed || p.similarity < options_.min_similarity) {
         continue;
       }
@@ -285,20 +495,52 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
     return estimate;
   }
 
-  // The best hypothesis; with an estimate at hand an ambiguity is resolved by nearness to it
-  // (5.1.2): among the near-equal ones the closest in the current frame wins.
+  // The best hypothesis. The result is ambiguous when a near-equal one (within ambiguity_ratio
+  // of the best Q, from any reference) lies at a different place. With an estimate at hand the
+  // ambiguity is resolved by nearness to it (5.1.2): among the near-equal ones in the current
+  // frame the closest to the odometry's prediction (Mahalanobis) or, without odometry, to the
+  // last pose wins.
   size_t chosen = order.front();
-  if (have_pose_ && ambiguous[chosen]) {
+  bool is_ambiguous = ambiguous[chosen];
+  for (size_t i : order) {
+    if (candidates[i].q < mo.ambiguity_ratio * candidates[order.front()].q) break;
+    if (Distinct(candidates[i], candidates[order.front()], mo)) is_ambiguous = true;
+  }
+  if (have_pose_ && is_ambiguous) {
+    PoseWithCovariance unknown_motion = pose_;
+    unknown_motion.covariance += Eigen::Vector3d(options_.motion_sigma_m * options_.motion_sigma_m,
+                                                 options_.motion_sigma_m * options_.motion_sigma_m,
+                                                 options_.motion_sigma_rad * options_.motion_sigma_rad)
+                                     .asDiagonal();
     double best_distance = std::numeric_limits<double>::infinity();
     for (size_t i : order) {
       if (candidates[i].q < mo.ambiguity_ratio * candidates[order.front()].q) break;
       if (candidates[i].frame != frame_) continue;
-      const double d = (candidates[i].pose.translation() - pose_.pose.translation()).norm();
+      const double d = MahalanobisSquared(candidates[i].pose, predicted.value_or(unknown_motion));
       if (d < best_distance) {
         best_distance = d;
         chosen = i;
       }
     }
+  }
+  {
+    // Among the equally good matches of the same place, the shortest chain (7.2.2).
+    const PoseHypothesis& best = candidates[chosen];
+    const bool best_complete = best.status == LocalizationStatus::kComplete;
+    double smallest = CovarianceSize(best.covariance);
+    size_t shortest = chosen;
+    for (size_t i : order) {
+      const PoseHypothesis& h = candidates[i];
+      if (h.q < options_.equal_match_ratio * best.q) break;
+      if (h.frame != best.frame || Distinct(h, best, mo)) continue;
+      if (best_complete && h.status != LocalizationStatus::kComplete) continue;
+      const double size = CovarianceSize(h.covariance);
+      if (size < smallest) {
+        smallest = size;
+        shortest = i;
+      }
+    }
+    chosen = shortest;
   }
   const PoseHypothesis& c = candidates[chosen];
   estimate.status = ToPoseStatus(c.status);
@@ -307,7 +549,7 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   estimate.pose = c.pose;
   estimate.covariance = c.covariance;
   estimate.q = c.q;
-  estimate.ambiguous = ambiguous[chosen];
+  estimate.ambiguous = is_ambiguous;
   for (size_t i : order) {
     if (i == chosen) continue;
     if (static_cast<int>(estimate.alternatives.size()) >= options_.num_alternatives) break;
@@ -317,8 +559,21 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
     const Node& node = *map_.FindNode(c.node);
     const Eigen::Vector2d v2 = sources[chosen]->relative.well_determined_direction;
     estimate.degenerate_direction = node.pose.rotation() * Eigen::Vector2d(-v2.y(), v2.x());
+  } else if (const auto [weak, ratio] = LeastConstrained(*map_.FindNode(c.node), *sources[chosen]);
+             ratio >= 2.0) {
+    const std::optional<Eigen::Vector2d> along =
+        AliasedAlongLine(candidates, order, chosen, mo, weak);
+    if (along.has_value()) {
+      // Equally good hypotheses strung along one line (a corridor, 7.4): the direction across
+      // and the rotation are bound, the position along the line is not. Only partial
+      // localization is possible (6.2.2), whatever the covariance of each hypothesis says.
+      estimate.status = PoseStatus::kPartial;
+      estimate.degenerate_direction = *along;
+      estimate.covariance.topLeftCorner<2, 2>() +=
+          kUnknownTranslationVariance * *along * along->transpose();
+    }
   }
-  pose_ = {c.pose, c.covariance};
+  pose_ = {estimate.pose, estimate.covariance};
   frame_ = c.frame;
   have_pose_ = true;
   last_status_ = estimate.status;
@@ -333,7 +588,8 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
     if (!id.ok()) return id.status();
     last_node_ = *id;
   } else if (options_.mode == EngineMode::kMapping) {
-    if (MaxTranslationSigma(c.covariance) > options_.max_frame_sigma_m) {
+    if (MaxTranslationSigma(c.covariance) > options_.max_frame_sigma_m ||
+        (lost_complete_ && c.similarity < options_.recognition_similarity)) {
       // Complete again, but with the uncertainty accumulated outside the frame's catchment area
       // (the corridor of 7.4): complete localization is re-established in a new frame.
       if (node_worthy) {
@@ -381,7 +637,7 @@ RelocalizationResult Relocalize(const SegmentScan& scan, const GraphMap& map,
   for (const RankedMatch& r : MatchAgainstReferences(scan, refs, options.matcher)) {
     const Node& node = *map.FindNode(ids[r.ref_index]);
     for (const MatchHypothesis& h : r.result.hypotheses) {
-      PoseHypothesis p = MakeHypothesis(node, scan, h);
+      PoseHypothesis p = MakeHypothesis(node, scan, h, Eigen::Matrix3d::Zero());
       if (p.status == LocalizationStatus::kFailed || p.similarity < options.min_similarity) {
         continue;
       }

@@ -54,12 +54,61 @@ struct EngineOptions {
   // eigenvalue of C_xy) exceeds this has lost the frame's catchment area (7.4): a new frame is
   // started, metres, > 0.
   double max_frame_sigma_m = 0.5;
+  // kMapping: after complete localization was lost (partial or lost scans, the corridor of 7.4)
+  // a complete match counts as recognizing a mapped place only when its normalised similarity
+  // is at least this (6.4.2, case 1: "a satisfying similarity measure"); otherwise the
+  // catchment area of the frame has been left and a new frame is started (case 2), in (0, 1].
+  double recognition_similarity = 0.7;
   // Scans with fewer segments are not made into nodes, >= 2.
   int min_segments_for_node = 3;
+  // Errors common to all points of one scan, which the segment statistics of (6.4)-(6.18)
+  // cannot see; each displacement between two scans gets the covariance these cause in both
+  // scans on top of its own. The angles of a panoramic scan (3.1, 3.2.5): its first sample falls
+  // anywhere within one angular step after the index pulse, and the free-running sampling clock
+  // stretches the revolution by up to a step. The offset of the first sample and that of the
+  // last one are independent and uniform over a step: their mean rotates the scan (standard
+  // deviation step / sqrt(24)), their difference warps it linearly over the turn (step /
+  // sqrt(6)), which moves walls tangentially and so shifts the pose. This is the unit of both
+  // in angular steps (SensorInfo::angular_resolution_rad), >= 0; 1 / sqrt(12) per offset.
+  double scan_angle_offset_sigma_steps = 0.28867513459481287;  // 1 / sqrt(12)
+  // The rotation of scans whose resolution is unknown, radians, >= 0.
+  double scan_heading_sigma_rad = 5.235987755982989e-4;  // 0.03 degrees
+  // The range drift of the laser diode, common to all samples of a scan (3.2.2: 0.25 mm after
+  // 1 s, 0.5 mm after 20 s of operation), metres, >= 0. A common range offset moves every
+  // segment along its normal; where the walls do not balance each other (the window front of
+  // the laboratory) it shifts the pose.
+  double scan_range_drift_sigma_m = 0.0005;
+  // Hypotheses at the same place as the best one (not distinct by the matcher's thresholds) whose
+  // Q is at least this fraction of the best Q match equally well within noise; of these the one
+  // with the smallest covariance, i.e. the shortest concatenation chain, is taken (7.2.2: on
+  // returning to the zero position the chain has length 1), in (0, 1]. 1 takes the best Q.
+  double equal_match_ratio = 0.9;
   // How many alternatives (besides the chosen one) are reported, >= 0.
   int num_alternatives = 3;
   // Keep the raw scan (if given) in new nodes.
   bool keep_raw_scans = false;
+  // Without odometry, ambiguities are resolved by nearness to the last pose (5.1.2): the
+  // near-equal hypothesis with the smallest Mahalanobis distance to it, under its covariance
+  // plus an unknown motion since the last scan of this standard deviation, metres (> 0) and
+  // radians (> 0).
+  double motion_sigma_m = 1.0;
+  double motion_sigma_rad = 0.5235987755982988;  // 30 degrees
+  // Odometry as an optional prior (5.1.2). Off by default: the laser is the only input, as in
+  // chapter 7. When on, the odometry pose given to Process predicts the current pose from the
+  // last one; the prediction chooses the references and resolves ambiguities among near-equal
+  // hypotheses (the one nearest to it in the Mahalanobis sense wins). It never replaces a laser
+  // localization, and a scan without odometry is processed as if it were off.
+  bool use_odometry = false;
+  // Odometry error model of that prediction: translational standard deviation as a fraction of
+  // the distance driven (>= 0) plus odometry_min_sigma_m (metres, > 0) ...
+  double odometry_translation_error = 0.1;
+  double odometry_min_sigma_m = 0.02;
+  // ... and rotational standard deviation as a fraction of the angle turned (>= 0), plus this
+  // per metre driven (rad / m, >= 0), plus odometry_min_sigma_rad (radians, > 0). MARVIN's
+  // odometry is off by about 10 degrees after 26 m (7.8, 7.12).
+  double odometry_rotation_error = 0.1;
+  double odometry_rotation_error_rad_per_m = 0.02;
+  double odometry_min_sigma_rad = 0.017453292519943295;  // 1 degree
 };
 
 absl::Status Validate(const EngineOptions& options);
@@ -101,8 +150,11 @@ class Engine {
 
   // Processes the next scan. `raw` is kept in new nodes when keep_raw_scans. Total for any scan
   // (an empty one yields kLost); errors only for an internal inconsistency of the map.
+  // `odometry` is the platform's odometry pose at the scan (any fixed frame); used only when
+  // options().use_odometry.
   absl::StatusOr<PoseEstimate> Process(const SegmentScan& scan,
-                                       const std::optional<Scan>& raw = std::nullopt);
+                                       const std::optional<Scan>& raw = std::nullopt,
+                                       const std::optional<Pose2>& odometry = std::nullopt);
 
   const GraphMap& map() const { return map_; }
   GraphMap ReleaseMap() && { return std::move(map_); }
@@ -111,7 +163,10 @@ class Engine {
  private:
   Engine(const EngineOptions& options, GraphMap map) : options_(options), map_(std::move(map)) {}
 
-  std::vector<NodeId> SelectReferences() const;
+  std::vector<NodeId> SelectReferences(const std::optional<PoseWithCovariance>& predicted) const;
+  // The current pose moved by the odometry since the last scan, when use_odometry and both
+  // odometry poses are known.
+  std::optional<PoseWithCovariance> Predict(const std::optional<Pose2>& odometry) const;
   absl::StatusOr<NodeId> AddNodeHere(const SegmentScan& scan, const std::optional<Scan>& raw,
                                      bool new_frame, PoseEstimate& estimate);
   absl::Status Link(NodeId from, NodeId to, bool topological, PoseEstimate& estimate);
@@ -126,6 +181,7 @@ class Engine {
   NodeId last_node_ = kNoNode;
   bool lost_complete_ = false;  // kMapping: partial or lost since the last complete scan
   std::optional<SegmentScan> previous_scan_;  // kChained
+  std::optional<Pose2> last_odometry_;        // odometry of the previous scan
 };
 
 struct RelocalizationOptions {

@@ -20,9 +20,12 @@ SecondShift OptimalSecondShift(const Eigen::Vector2d& mean_k, const Eigen::Matri
   const double wk = std::max(num_points_k - 1, 0);
   const double wl = std::max(num_points_l - 1, 0);
   const Eigen::Matrix2d scatter = wk * covariance_k + wl * covariance_l;
-  const double sxx = ex.dot(scatter * ex);
-  const double syy = ey.dot(scatter * ey);
-  const double sxy = ex.dot(scatter * ey);
+  return OptimalSecondShiftInFrame(dx, dy, ex.dot(scatter * ex), ey.dot(scatter * ey),
+                                   ex.dot(scatter * ey), min_lock_angle_rad);
+}
+
+SecondShift OptimalSecondShiftInFrame(double dx, double dy, double sxx, double syy, double sxy,
+                                      double min_lock_angle_rad) {
   const double a = sxx - syy;   // A of (5.17)
   const double b = -2.0 * sxy;  // B of (5.17)
 

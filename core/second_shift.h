@@ -34,6 +34,12 @@ SecondShift OptimalSecondShift(const Eigen::Vector2d& mean_k, const Eigen::Matri
                                const Eigen::Matrix2d& covariance_l, int num_points_l,
                                const Eigen::Vector2d& direction, double min_lock_angle_rad);
 
+// The same in the frame of (5.17) (x along the shift direction, y across it): d = m_k - m_l =
+// (dx, dy) and the pooled scatter (M_k - 1) C_k + (M_l - 1) C_l = [[sxx, sxy], [sxy, syy]]. The
+// fast matcher projects each segment once per first lock and adds the projections per lock.
+SecondShift OptimalSecondShiftInFrame(double dx, double dy, double sxx, double syy, double sxy,
+                                      double min_lock_angle_rad);
+
 // The same for segments: `k_after_first_lock` is test segment k already transformed by the first
 // lock, `l` the reference segment.
 SecondShift OptimalSecondShift(const LineSegment& k_after_first_lock, const LineSegment& l,

@@ -387,20 +387,14 @@ std::string CorridorWorld() {
                   xy(P(-3, -1.5)), "  ", xy(P(-3, width + 1.0)), "  ", xy(P(0, width + 1.0)), "  ",
                   xy(P(0, width)), "\n");
   absl::StrAppend(&out, "rect wood -2.5 1.0  -2.0 2.6   # notice board\n");
-  // The wall, with door recesses every 6 m.
-  for (double s = 0.0; s < end - 1e-9; s += 6.0) {
-    const std::string bend_point = s < len && len < s + 4.8 ? xy(P(len, 0)) + "  " : "";
-    absl::StrAppend(&out, "polyline concrete ", xy(P(s, 0)), "  ", bend_point, xy(P(s + 4.8, 0)),
-                    "  ", xy(P(s + 4.8, -0.25)), "  ", xy(P(s + 6.0, -0.25)), "  ",
-                    xy(P(s + 6.0, 0)), "\n");
-  }
-  // The gallery: glass with concrete pillars every 3.75 m.
+  // The wall: plain concrete along the whole length, bent at the middle. Nothing on it binds
+  // the direction along the corridor, so that only partial localization is possible there (7.4,
+  // (7.30): s_Y = 0.33 m).
+  absl::StrAppend(&out, "polyline concrete ", xy(P(0, 0)), "  ", xy(P(len, 0)), "  ",
+                  xy(P(end, 0)), "\n");
+  // The gallery: a window front the PLRF cannot see.
   absl::StrAppend(&out, "polyline glass ", xy(P(0, width)), "  ", xy(P(len, width)), "  ",
                   xy(P(end, width)), "\n");
-  for (double s = 3.75; s < end - 1.0; s += 3.75) {
-    absl::StrAppend(&out, "polygon concrete ", xy(P(s, width)), "  ", xy(P(s + 0.3, width)), "  ",
-                    xy(P(s + 0.3, width + 0.3)), "  ", xy(P(s, width + 0.3)), "\n");
-  }
   // End of the corridor: a cross wall with a doorway and a stair well box.
   absl::StrAppend(&out, "polyline concrete ", xy(P(end, 0)), "  ", xy(P(end + 3, 0)), "  ",
                   xy(P(end + 3, 1.0)), "\n");
@@ -430,6 +424,7 @@ constexpr char kLabCDrive[] = R"(# 7.2.2: the C-shaped drive of about 26 m that 
 # position: to the upper right turning point, back through zero to the lower right one, and back.
 start 2 5 90
 speed 0.4 45
+scan               # the zero position scan, standing (figure 7.4)
 scan_interval 1.5
 arc 2 -90          # upper arc of the C
 forward 3.35       # upper right turning point
@@ -470,7 +465,8 @@ scan 40
 constexpr char kHallODrive[] = R"(# 7.3.2: clockwise O-shaped drive of about 8 m, about 20 scans.
 start 3 4.5 0
 speed 0.3 45
-scan_interval 1.4
+scan               # the zero position scan, standing (figure 7.11)
+scan_interval 1.5
 forward 1.3
 arc 0.6 -90
 forward 0.8
@@ -503,6 +499,7 @@ constexpr char kHallDoorway[] =
 # then right through the doorway into the small room; dense scans, slow at the door.
 start 3 4.5 0
 speed 0.3 45
+scan               # the zero position scan, standing (figure 7.11)
 scan_interval 1.0
 turn 90
 forward 2.5

@@ -55,3 +55,20 @@ panoloc_add_test(storage_test
     storage/scan_codec_test.cc
   LIBS panoloc::storage
 )
+
+panoloc_add_test(scenario_test
+  SOURCES
+    core/engine_scenario_test.cc
+  LIBS panoloc::core panoloc::hw panoloc::storage
+)
+
+# The gRPC service: handler tests against a fake backend and end-to-end tests over loopback.
+panoloc_add_test(server_test
+  SOURCES
+    server/conversions_test.cc
+    server/end_to_end_test.cc
+    server/fan_out_test.cc
+    server/security_test.cc
+    server/services_test.cc
+  LIBS panoloc::server panoloc::client
+)

@@ -518,6 +518,49 @@ TEST(DpMatcherTest, MatchAgainstReferencesRanksTheNearestPlaceFirst) {
   EXPECT_LT(TransError(ranked[0].result.hypotheses[0].relative.T_ref_test, truth), 0.02);
 }
 
+// MatchAgainstReferences shares a pruning floor across the set (dp_matcher.h): every reference
+// within min_hypothesis_ratio of the best must come out exactly as MatchScans gives it (hence as
+// the exhaustive matcher), and a reference flagged incomplete must really lie below the ratio.
+TEST(DpMatcherTest, MatchAgainstReferencesIsExactForEveryReferenceWithinTheRatioOfTheBest) {
+  const MatcherOptions options;
+  int incomplete = 0;
+  for (uint64_t seed = 1; seed <= 40; ++seed) {
+    const RandomCase c = MakeRandomCase(seed, 9);
+    // The true reference, unrelated places, and the test scan itself (the best possible match)
+    // in varying positions so that the floor rises at different times.
+    std::vector<SegmentScan> refs = {MakeRandomCase(seed + 5000, 9).ref, c.ref,
+                                     MakeRandomCase(seed + 7000, 6).ref};
+    refs.insert(refs.begin() + static_cast<int>(seed % 4), c.test);
+    std::vector<const SegmentScan*> ptrs;
+    for (const SegmentScan& r : refs) ptrs.push_back(&r);
+    const std::vector<RankedMatch> ranked = MatchAgainstReferences(c.test, ptrs, options);
+    ASSERT_EQ(ranked.size(), refs.size());
+    const double best = ranked.front().q_max();
+    for (size_t r = 0; r < ranked.size(); ++r) {
+      const RankedMatch& rm = ranked[r];
+      const MatchResult alone = MatchScans(c.test, refs[rm.ref_index], options);
+      const std::string context = absl::StrCat("seed ", seed, " ref ", rm.ref_index);
+      if (r > 0) {
+        EXPECT_LE(rm.q_max(), ranked[r - 1].q_max()) << context;
+      }
+      if (alone.q_max() >= options.min_hypothesis_ratio * best) {
+        EXPECT_TRUE(rm.complete) << context;
+      }
+      if (rm.complete) {
+        ExpectSameResult(rm.result, alone, context);
+        EXPECT_EQ(rm.q_max_bound, rm.q_max()) << context;
+      } else {
+        ++incomplete;
+        EXPECT_LT(alone.q_max(), options.min_hypothesis_ratio * best) << context;
+        EXPECT_LE(alone.q_max(), rm.q_max_bound) << context;
+        EXPECT_LE(rm.q_max(), alone.q_max()) << context;
+      }
+    }
+    EXPECT_TRUE(ranked.front().complete) << "seed " << seed;
+  }
+  EXPECT_GT(incomplete, 0);  // the floor did cut some searches short
+}
+
 TEST(DpMatcherTest, DefaultOptionsArePinnedAndValid) {
   const MatcherOptions options;
   EXPECT_TRUE(Validate(options).ok());

@@ -3,6 +3,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
 
 #include "core/segment_extractor.h"
@@ -49,7 +50,24 @@ TEST(EngineOptionsTest, DefaultsArePinnedAndValid) {
   EXPECT_EQ(o.new_node_similarity, 0.7);
   EXPECT_EQ(o.new_node_distance_m, 1.5);
   EXPECT_EQ(o.max_frame_sigma_m, 0.5);
+  EXPECT_EQ(o.recognition_similarity, 0.7);
+  EXPECT_EQ(o.equal_match_ratio, 0.9);
+  EXPECT_NEAR(o.scan_angle_offset_sigma_steps, 1.0 / std::sqrt(12.0), 1e-12);
+  EXPECT_EQ(o.scan_range_drift_sigma_m, 0.0005);
+  EXPECT_EQ(o.motion_sigma_m, 1.0);
+  EXPECT_FALSE(o.use_odometry);
   EXPECT_TRUE(Validate(o).ok());
+  {
+    EngineOptions bad = o;
+    bad.odometry_min_sigma_m = 0.0;
+    EXPECT_FALSE(Validate(bad).ok());
+    bad = o;
+    bad.equal_match_ratio = 0.0;
+    EXPECT_FALSE(Validate(bad).ok());
+    bad = o;
+    bad.scan_range_drift_sigma_m = -1.0;
+    EXPECT_FALSE(Validate(bad).ok());
+  }
   o.max_references = 0;
   EXPECT_FALSE(Validate(o).ok());
   EXPECT_FALSE(Engine::Create(o).ok());
@@ -97,7 +115,9 @@ TEST_F(EngineTest, MappingAddsSparseNodesAndLocalizeOnlyNeverChangesTheMap) {
   EXPECT_EQ(map.num_frames(), 1);
   EXPECT_LT(map.num_nodes(), 13);  // not every scan becomes a node
   EXPECT_GE(map.num_nodes(), 2);   // 2.4 m exceed new_node_distance_m
-  EXPECT_EQ(map.num_edges(), map.num_nodes() - 1);
+  // Connected; with the shortest chain preferred (7.2.2) the robot may be localized against an
+  // older node again, which adds the edge back to it (6.4.2, case 1).
+  EXPECT_GE(map.num_edges(), map.num_nodes() - 1);
   ASSERT_TRUE(map.ShortestRoute(0, map.LastNode()).ok());
 
   options.mode = EngineMode::kLocalizeOnly;
@@ -141,6 +161,26 @@ TEST_F(EngineTest, RelocalizesGloballyWithoutPrior) {
   EXPECT_EQ(best.status, LocalizationStatus::kComplete);
   ExpectNear(best.pose, Truth(start_, here), 0.05, 1.0 * kDeg);
   EXPECT_FALSE(result.ambiguous);
+}
+
+// Odometry is only a prior (5.1.2): with consistent odometry the drive is followed as without
+// it, and a scan without odometry is processed as if it were off.
+TEST_F(EngineTest, OdometryIsAnOptionalPriorOnly) {
+  EngineOptions options;
+  options.use_odometry = true;
+  absl::StatusOr<Engine> engine = Engine::Create(options);
+  ASSERT_TRUE(engine.ok());
+  for (int k = 0; k <= 8; ++k) {
+    const Pose2 truth_world = start_ * Pose2(0.2 * k, 0.05 * k, 2.0 * k * kDeg);
+    // Odometry in its own frame, a little off.
+    const Pose2 odometry = Pose2(10.0, -3.0, 1.0) * Pose2(0.21 * k, 0.04 * k, 2.2 * k * kDeg);
+    absl::StatusOr<PoseEstimate> e =
+        engine->Process(Shoot(truth_world), std::nullopt,
+                        k == 4 ? std::optional<Pose2>() : std::optional<Pose2>(odometry));
+    ASSERT_TRUE(e.ok()) << e.status();
+    EXPECT_EQ(e->status, PoseStatus::kComplete) << e->DebugString();
+    ExpectNear(e->pose, Truth(start_, truth_world), 0.02, 0.5 * kDeg);
+  }
 }
 
 }  // namespace

@@ -1,0 +1,373 @@
+// panoloc: the command line of the panoloc service.
+//
+//   panoloc status --server 127.0.0.1:50051           exit status 0 when serving
+//   panoloc poses [--count N] [--duration S] [--tum OUT.tum] [--jsonl OUT.jsonl] [--quiet]
+//   panoloc mode mapping|chained|best-match|localize-only [--map NAME]
+//   panoloc relocalize --map NAME --log LOG [--top N] [--jsonl OUT.jsonl]
+//   panoloc map ls | show NAME | create NAME | delete NAME | nodes NAME [--frame F --radius R
+//               --x X --y Y] | edges NAME [--node N] | route NAME --from A --to B |
+//               export NAME OUT | import NAME IN
+//   panoloc scanner info | configure [--sampling_rate HZ --mirror_rpm RPM --max_range M
+//                                    --laser on|off]
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/time/time.h"
+#include "client/client.h"
+#include "client/output.h"
+#include "hw/carmen_log.h"
+
+ABSL_FLAG(std::string, server, "127.0.0.1:50051", "server address host:port");
+ABSL_FLAG(double, timeout, 10.0, "deadline of every call, seconds");
+ABSL_FLAG(std::string, token_file, "", "file whose first line is the bearer token");
+ABSL_FLAG(std::string, tls_ca, "", "TLS: CA of the server certificate (PEM); empty: plaintext");
+ABSL_FLAG(std::string, tls_cert, "", "TLS: client certificate (PEM)");
+ABSL_FLAG(std::string, tls_key, "", "TLS: client key (PEM)");
+ABSL_FLAG(int, count, 0, "poses: stop after this many poses (0: no limit)");
+ABSL_FLAG(double, duration, 0.0, "poses: stop after this many seconds (0: one day)");
+ABSL_FLAG(int, queue, 0, "poses: server-side queue length (0: default)");
+ABSL_FLAG(std::string, tum, "", "poses: write a TUM trajectory here");
+ABSL_FLAG(std::string, jsonl, "", "poses, relocalize: write JSON lines here");
+ABSL_FLAG(bool, quiet, false, "poses: do not print each pose");
+ABSL_FLAG(std::string, map, "", "map name (relocalize, mode)");
+ABSL_FLAG(std::string, log, "", "relocalize: CARMEN log whose scans are relocalized");
+ABSL_FLAG(int, top, 5, "relocalize: hypotheses per scan");
+ABSL_FLAG(int64_t, frame, -1, "map nodes: frame (-1: all)");
+ABSL_FLAG(double, radius, 0.0, "map nodes: radius around --x --y, metres (0: whole frame)");
+ABSL_FLAG(double, x, 0.0, "map nodes: x, metres");
+ABSL_FLAG(double, y, 0.0, "map nodes: y, metres");
+ABSL_FLAG(int64_t, node, -1, "map edges: only edges of this node");
+ABSL_FLAG(int64_t, from, -1, "map route: start node");
+ABSL_FLAG(int64_t, to, -1, "map route: goal node");
+ABSL_FLAG(bool, allow_reverse, false, "map route: edges may be travelled backwards");
+ABSL_FLAG(double, sampling_rate, 0.0, "scanner configure: samples per second (0: unchanged)");
+ABSL_FLAG(double, mirror_rpm, 0.0, "scanner configure: mirror speed, rpm (0: unchanged)");
+ABSL_FLAG(double, max_range, 0.0, "scanner configure: maximum range, m (0: unchanged)");
+ABSL_FLAG(std::string, laser, "", "scanner configure: on | off (empty: unchanged)");
+
+namespace {
+
+namespace v1 = panoloc::v1;
+using panoloc::client::Client;
+
+int Fail(const absl::Status& status) {
+  std::fprintf(stderr, "panoloc: %s: %s\n", absl::StatusCodeToString(status.code()).c_str(),
+               std::string(status.message()).c_str());
+  return 1;
+}
+
+int Usage(const std::string& message) {
+  std::fprintf(stderr, "panoloc: %s (see --help)\n", message.c_str());
+  return 2;
+}
+
+double Seconds(const google::protobuf::Timestamp& t) { return t.seconds() + 1e-9 * t.nanos(); }
+
+int Status(Client& client) {
+  absl::StatusOr<v1::GetStatusResponse> s = client.GetStatus();
+  if (!s.ok()) return Fail(s.status());
+  std::printf("serving:     %s\nmode:        %s\nmap:         %s (%d nodes in the engine)\n",
+              s->serving() ? "yes" : "no", v1::Mode_Name(s->mode()).c_str(),
+              s->map_name().empty() ? "(in memory)" : s->map_name().c_str(), s->map_nodes());
+  std::printf("scanner:     %s [%s] %s\n", s->scanner_model().c_str(),
+              s->scanner_health().c_str(), s->scanner_reason().c_str());
+  std::printf("scans:       %lld processed, %lld poses published\n",
+              static_cast<long long>(s->scans_processed()),
+              static_cast<long long>(s->poses_published()));
+  std::printf("subscribers: %d (%lld poses dropped)\n", s->subscribers(),
+              static_cast<long long>(s->poses_dropped()));
+  if (s->has_last_pose()) {
+    std::printf("last pose:   %s\n", panoloc::client::PrettyLine(s->last_pose()).c_str());
+  }
+  if (!s->last_error().empty()) std::printf("last error:  %s\n", s->last_error().c_str());
+  return s->serving() ? 0 : 1;
+}
+
+int Poses(Client& client) {
+  std::ofstream tum, jsonl;
+  if (const std::string p = absl::GetFlag(FLAGS_tum); !p.empty()) {
+    tum.open(p);
+    if (!tum) return Fail(absl::UnavailableError("cannot write " + p));
+  }
+  if (const std::string p = absl::GetFlag(FLAGS_jsonl); !p.empty()) {
+    jsonl.open(p);
+    if (!jsonl) return Fail(absl::UnavailableError("cannot write " + p));
+  }
+  const int count = absl::GetFlag(FLAGS_count);
+  const double duration_s = absl::GetFlag(FLAGS_duration);
+  const bool quiet = absl::GetFlag(FLAGS_quiet);
+  int received = 0;
+  absl::Status status = client.StreamPoses(
+      duration_s > 0.0 ? absl::Seconds(duration_s) : absl::Hours(24), absl::GetFlag(FLAGS_queue),
+      [&](const v1::PoseUpdate& pose) {
+        if (!quiet) std::printf("%s\n", panoloc::client::PrettyLine(pose).c_str());
+        if (tum.is_open()) tum << panoloc::client::TumLine(pose) << "\n";
+        if (jsonl.is_open()) jsonl << panoloc::client::JsonLine(pose) << "\n";
+        ++received;
+        return count <= 0 || received < count;
+      });
+  if (!status.ok()) return Fail(status);
+  std::fprintf(stderr, "panoloc: %d poses\n", received);
+  return 0;
+}
+
+absl::StatusOr<v1::Mode> ParseMode(const std::string& name) {
+  if (name == "chained") return v1::MODE_CHAINED;
+  if (name == "best-match" || name == "best_match") return v1::MODE_BEST_MATCH;
+  if (name == "mapping") return v1::MODE_MAPPING;
+  if (name == "localize-only" || name == "localize_only") return v1::MODE_LOCALIZE_ONLY;
+  return absl::InvalidArgumentError("mode: chained, best-match, mapping or localize-only");
+}
+
+int Mode(Client& client, const std::vector<std::string>& args) {
+  if (args.size() < 3) return Usage("mode needs a mode");
+  absl::StatusOr<v1::Mode> mode = ParseMode(args[2]);
+  if (!mode.ok()) return Fail(mode.status());
+  absl::StatusOr<v1::SetModeResponse> r = client.SetMode(*mode, absl::GetFlag(FLAGS_map));
+  if (!r.ok()) return Fail(r.status());
+  std::printf("mode %s %s\n", v1::Mode_Name(r->mode()).c_str(), r->map_name().c_str());
+  return 0;
+}
+
+void ScanToProto(const panoloc::core::Scan& scan, v1::Scan* out) {
+  const double stamp = scan.stamp_s();
+  out->mutable_stamp()->set_seconds(static_cast<int64_t>(std::floor(stamp)));
+  out->mutable_stamp()->set_nanos(static_cast<int>((stamp - std::floor(stamp)) * 1e9));
+  v1::SensorInfo* s = out->mutable_sensor();
+  s->set_field_of_view_rad(scan.sensor().field_of_view_rad);
+  s->set_angular_resolution_rad(scan.sensor().angular_resolution_rad);
+  s->set_min_range_m(scan.sensor().min_range_m);
+  s->set_max_range_m(scan.sensor().max_range_m);
+  for (int u = 0; u < scan.size(); ++u) {
+    out->add_ranges_m(scan.range_m(u));
+    out->add_angles_rad(scan.angle_rad(u));
+    if (scan.has_amplitudes()) out->add_amplitudes(scan.amplitude(u));
+  }
+}
+
+int Relocalize(Client& client) {
+  const std::string map = absl::GetFlag(FLAGS_map);
+  const std::string log_path = absl::GetFlag(FLAGS_log);
+  if (map.empty() || log_path.empty()) return Usage("relocalize needs --map and --log");
+  absl::StatusOr<panoloc::hw::CarmenLog> log = panoloc::hw::ReadCarmenLog(log_path);
+  if (!log.ok()) return Fail(log.status());
+  std::ofstream jsonl;
+  if (const std::string p = absl::GetFlag(FLAGS_jsonl); !p.empty()) {
+    jsonl.open(p);
+    if (!jsonl) return Fail(absl::UnavailableError("cannot write " + p));
+  }
+  std::map<int64_t, double> node_stamps;  // node -> stamp of its source scan
+  int index = 0;
+  for (const panoloc::hw::LaserRecord* laser : log->RecordsOf<panoloc::hw::LaserRecord>()) {
+    v1::RelocalizeRequest request;
+    request.set_map_name(map);
+    request.set_max_hypotheses(absl::GetFlag(FLAGS_top));
+    ScanToProto(laser->scan, request.mutable_scan());
+    absl::StatusOr<v1::RelocalizeResponse> r = client.Relocalize(request);
+    if (!r.ok()) return Fail(r.status());
+    v1::PoseUpdate pose;
+    *pose.mutable_scan_stamp() = request.scan().stamp();
+    pose.set_scan_sequence(index++);
+    pose.set_status(v1::POSE_STATUS_LOST);
+    pose.set_frame(-1);
+    pose.set_node(-1);
+    double node_stamp = 0.0;
+    if (r->hypotheses_size() > 0) {
+      const v1::Hypothesis& best = r->hypotheses(0);
+      pose.set_status(best.status());
+      *pose.mutable_pose() = best.pose();
+      *pose.mutable_covariance() = best.covariance();
+      pose.set_frame(best.frame());
+      pose.set_node(best.node());
+      pose.set_q(best.q());
+      if (!node_stamps.contains(best.node())) {
+        absl::StatusOr<v1::Node> node = client.GetNode(map, best.node(), false);
+        node_stamps[best.node()] = node.ok() ? Seconds(node->stamp()) : 0.0;
+      }
+      node_stamp = node_stamps[best.node()];
+    }
+    std::string line = panoloc::client::JsonLine(pose);
+    line.pop_back();  // '}'
+    line += absl::StrFormat(",\"node_stamp\":%.6f,\"hypotheses\":%d,\"ambiguous\":%s}", node_stamp,
+                            r->hypotheses_size(), r->ambiguous() ? "true" : "false");
+    if (jsonl.is_open()) jsonl << line << "\n";
+    std::printf("%s\n", line.c_str());
+  }
+  return 0;
+}
+
+void PrintNode(const v1::Node& n) {
+  std::printf("node %lld frame %lld x=%.3f y=%.3f th=%.2f deg segments=%d stamp=%.3f\n",
+              static_cast<long long>(n.id()), static_cast<long long>(n.frame()), n.pose().x_m(),
+              n.pose().y_m(), n.pose().theta_rad() * 180.0 / M_PI, n.num_segments(),
+              Seconds(n.stamp()));
+}
+
+void PrintEdge(const v1::Edge& e) {
+  std::printf("edge %lld -> %lld %s", static_cast<long long>(e.from()),
+              static_cast<long long>(e.to()), v1::EdgeKind_Name(e.kind()).c_str());
+  if (e.kind() == v1::EDGE_KIND_TOPOLOGICAL) {
+    std::printf(" bearing=%.2f deg %s", e.bearing_rad() * 180.0 / M_PI,
+                v1::TopologicalDirective_Name(e.directive()).c_str());
+  }
+  if (e.has_length()) std::printf(" length=%.2f m", e.length_m());
+  std::printf("\n");
+}
+
+void PrintMap(const v1::MapInfo& m) {
+  std::printf("%-24s id=%lld frames=%lld nodes=%lld edges=%lld\n", m.name().c_str(),
+              static_cast<long long>(m.id()), static_cast<long long>(m.num_frames()),
+              static_cast<long long>(m.num_nodes()), static_cast<long long>(m.num_edges()));
+}
+
+int Map(Client& client, const std::vector<std::string>& args) {
+  if (args.size() < 3) return Usage("map needs a subcommand: ls show create delete nodes ...");
+  const std::string& sub = args[2];
+  const std::string name = args.size() > 3 ? args[3] : "";
+  if (sub == "ls") {
+    absl::StatusOr<std::vector<v1::MapInfo>> maps = client.ListMaps();
+    if (!maps.ok()) return Fail(maps.status());
+    for (const v1::MapInfo& m : *maps) PrintMap(m);
+    return 0;
+  }
+  if (name.empty()) return Usage("map " + sub + " needs a map name");
+  if (sub == "show" || sub == "create") {
+    absl::StatusOr<v1::MapInfo> m = sub == "show" ? client.GetMap(name) : client.CreateMap(name);
+    if (!m.ok()) return Fail(m.status());
+    PrintMap(*m);
+    return 0;
+  }
+  if (sub == "delete") {
+    if (absl::Status s = client.DeleteMap(name); !s.ok()) return Fail(s);
+    return 0;
+  }
+  if (sub == "nodes") {
+    v1::ListNodesRequest request;
+    request.set_map_name(name);
+    request.set_frame(absl::GetFlag(FLAGS_frame));
+    request.set_radius_m(absl::GetFlag(FLAGS_radius));
+    request.set_x_m(absl::GetFlag(FLAGS_x));
+    request.set_y_m(absl::GetFlag(FLAGS_y));
+    absl::StatusOr<std::vector<v1::Node>> nodes = client.ListNodes(request);
+    if (!nodes.ok()) return Fail(nodes.status());
+    for (const v1::Node& n : *nodes) PrintNode(n);
+    return 0;
+  }
+  if (sub == "edges") {
+    absl::StatusOr<std::vector<v1::Edge>> edges = client.ListEdges(name, absl::GetFlag(FLAGS_node));
+    if (!edges.ok()) return Fail(edges.status());
+    for (const v1::Edge& e : *edges) PrintEdge(e);
+    return 0;
+  }
+  if (sub == "route") {
+    absl::StatusOr<v1::Route> route = client.FindRoute(
+        name, absl::GetFlag(FLAGS_from), absl::GetFlag(FLAGS_to), absl::GetFlag(FLAGS_allow_reverse));
+    if (!route.ok()) return Fail(route.status());
+    std::printf("route %s, %.2f m\n", absl::StrJoin(route->nodes(), " -> ").c_str(),
+                route->length_m());
+    for (const v1::RouteStep& step : route->steps()) {
+      std::printf("  %s", step.reversed() ? "(reversed) " : "");
+      PrintEdge(step.edge());
+    }
+    return 0;
+  }
+  if (sub == "export" || sub == "import") {
+    if (args.size() < 5) return Usage("map " + sub + " NAME FILE");
+    const std::string& file = args[4];
+    if (sub == "export") {
+      absl::StatusOr<panoloc::client::ExportedMap> m = client.ExportMap(name);
+      if (!m.ok()) return Fail(m.status());
+      std::ofstream out(file, std::ios::binary);
+      // File: "PLMAP <version>\n" then the blob.
+      out << "PLMAP " << m->format_version << "\n" << m->data;
+      if (!out) return Fail(absl::UnavailableError("cannot write " + file));
+      std::printf("exported %s: %zu bytes, format %u\n", name.c_str(), m->data.size(),
+                  m->format_version);
+      return 0;
+    }
+    std::ifstream in(file, std::ios::binary);
+    std::string magic;
+    panoloc::client::ExportedMap m;
+    if (!(in >> magic >> m.format_version) || magic != "PLMAP" || in.get() != '\n') {
+      return Fail(absl::InvalidArgumentError(file + " is not an exported panoloc map"));
+    }
+    std::stringstream rest;
+    rest << in.rdbuf();
+    m.data = rest.str();
+    absl::StatusOr<v1::MapInfo> info = client.ImportMap(name, m);
+    if (!info.ok()) return Fail(info.status());
+    PrintMap(*info);
+    return 0;
+  }
+  return Usage("unknown map subcommand " + sub);
+}
+
+int Scanner(Client& client, const std::vector<std::string>& args) {
+  if (args.size() < 3 || (args[2] != "info" && args[2] != "configure")) {
+    return Usage("scanner info | configure [--sampling_rate HZ] [--mirror_rpm RPM] "
+                 "[--max_range M] [--laser on|off]");
+  }
+  absl::StatusOr<v1::ScannerInfo> info;
+  if (args[2] == "info") {
+    info = client.GetScannerInfo();
+  } else {
+    v1::ConfigureRequest request;
+    request.set_sampling_rate_hz(absl::GetFlag(FLAGS_sampling_rate));
+    request.set_mirror_speed_rpm(absl::GetFlag(FLAGS_mirror_rpm));
+    request.set_max_range_m(absl::GetFlag(FLAGS_max_range));
+    if (const std::string laser = absl::GetFlag(FLAGS_laser); !laser.empty()) {
+      if (laser != "on" && laser != "off") return Usage("--laser on|off");
+      request.set_set_laser(true);
+      request.set_laser_on(laser == "on");
+    }
+    info = client.Configure(request);
+  }
+  if (!info.ok()) return Fail(info.status());
+  std::printf("%s\n", info->DebugString().c_str());
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage(
+      "panoloc status|poses|mode|relocalize|map|scanner --server HOST:PORT (see the header of "
+      "client/panoloc_main.cc)");
+  std::vector<char*> positional = absl::ParseCommandLine(argc, argv);
+  std::vector<std::string> args(positional.begin(), positional.end());
+  if (args.size() < 2) return Usage("a command is required");
+  panoloc::client::ClientOptions options;
+  options.deadline = absl::Seconds(absl::GetFlag(FLAGS_timeout));
+  options.tls_ca_file = absl::GetFlag(FLAGS_tls_ca);
+  options.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
+  options.tls_key_file = absl::GetFlag(FLAGS_tls_key);
+  if (const std::string path = absl::GetFlag(FLAGS_token_file); !path.empty()) {
+    std::ifstream in(path);
+    if (!in || !std::getline(in, options.token) || options.token.empty()) {
+      return Fail(absl::NotFoundError("cannot read a token from " + path));
+    }
+  }
+  absl::StatusOr<std::unique_ptr<Client>> client =
+      Client::Create(absl::GetFlag(FLAGS_server), options);
+  if (!client.ok()) return Fail(client.status());
+  const std::string& command = args[1];
+  if (command == "status") return Status(**client);
+  if (command == "poses") return Poses(**client);
+  if (command == "mode") return Mode(**client, args);
+  if (command == "relocalize") return Relocalize(**client);
+  if (command == "map") return Map(**client, args);
+  if (command == "scanner") return Scanner(**client, args);
+  return Usage("unknown command " + command);
+}

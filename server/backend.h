@@ -1,0 +1,116 @@
+#ifndef PANOLOC_SERVER_BACKEND_H_
+#define PANOLOC_SERVER_BACKEND_H_
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "core/engine.h"
+#include "core/graph_map.h"
+#include "core/line_segment.h"
+#include "core/scan.h"
+#include "hw/scanner.h"
+#include "server/fan_out.h"
+#include "storage/map_store.h"
+
+namespace panoloc::server {
+
+// One pose of the pipeline, as published to subscribers.
+struct PoseRecord {
+  core::PoseEstimate estimate;
+  core::EngineMode mode = core::EngineMode::kBestMatch;
+  int64_t scan_sequence = 0;
+  double scan_stamp_s = 0.0;
+  // kPartial: the unit direction (frame) along which the pose is determined and its sigma.
+  Eigen::Vector2d well_determined_direction = Eigen::Vector2d::Zero();
+  double well_determined_sigma_m = 0.0;
+  // From the scan's arrival at the pipeline to publication.
+  absl::Duration latency = absl::ZeroDuration();
+  // Increases whenever localization was lost and then re-established.
+  int64_t epoch = 0;
+};
+
+// One scan with its segments, for viewers.
+struct ScanRecord {
+  core::Scan scan;
+  core::SegmentScan segments;
+  int64_t sequence = 0;
+};
+
+struct BackendStatus {
+  bool serving = false;
+  core::EngineMode mode = core::EngineMode::kBestMatch;
+  std::string map_name;          // empty: an in-memory map
+  bool has_scanner = false;
+  std::string scanner_model;
+  hw::Health scanner_health;
+  int64_t scans_processed = 0;
+  int map_nodes = 0;
+  std::optional<PoseRecord> last_pose;
+  std::string last_error;
+  absl::Time start_time = absl::UnixEpoch();
+};
+
+struct RelocalizeQuery {
+  std::string map_name;  // empty: the engine's current map
+  // Exactly one of them.
+  std::optional<core::Scan> scan;
+  std::optional<core::SegmentScan> segments;
+  // Optional prior in `prior_frame`: hypotheses outside 3 sigma of it are dropped.
+  std::optional<core::PoseHypothesis> prior;
+  int max_hypotheses = 5;
+};
+
+struct ScannerState {
+  hw::DeviceInfo info;
+  hw::ScannerConfig config;
+  hw::Health health;
+};
+
+// What the gRPC services call: the pipeline, the engine and the map store behind one mockable
+// interface. Every method may block (SQLite, matching) and is therefore called from the server's
+// worker threads, never from a gRPC reaction; the exceptions, which only read published state,
+// are marked. Implementations are thread-safe. Requests are validated by the services before
+// they get here, but implementations still refuse what they cannot do (NotFound for unknown
+// names and ids, FailedPrecondition for the wrong mode or a missing scanner).
+class Backend {
+ public:
+  virtual ~Backend() = default;
+
+  // --- Localization ---
+  // Non-blocking.
+  virtual BackendStatus GetStatus() = 0;
+  // Non-blocking.
+  virtual FanOut<PoseRecord>& poses() = 0;
+  virtual absl::StatusOr<core::RelocalizationResult> Relocalize(const RelocalizeQuery& query) = 0;
+  // LOCALIZE_ONLY needs a stored map (NotFound otherwise); MAPPING with a name continues that
+  // map (created when absent) and persists what the engine adds.
+  virtual absl::Status SetMode(core::EngineMode mode, const std::string& map_name) = 0;
+
+  // --- Maps ---
+  virtual absl::StatusOr<std::vector<storage::MapInfo>> ListMaps() = 0;
+  virtual absl::StatusOr<storage::MapInfo> CreateMap(const std::string& name) = 0;
+  virtual absl::Status DeleteMap(const std::string& name) = 0;
+  virtual absl::StatusOr<storage::MapInfo> GetMap(const std::string& name) = 0;
+  virtual absl::StatusOr<core::GraphMap> LoadMap(const std::string& name, bool raw_scans) = 0;
+  // AlreadyExists when the name is taken.
+  virtual absl::StatusOr<storage::MapInfo> ImportMap(const std::string& name,
+                                                     const core::GraphMap& map) = 0;
+
+  // --- Scanner ---
+  // FailedPrecondition when the server has no scanner.
+  virtual absl::StatusOr<ScannerState> GetScanner() = 0;
+  virtual absl::StatusOr<ScannerState> ConfigureScanner(const hw::ScannerConfig& config) = 0;
+  // Non-blocking.
+  virtual FanOut<ScanRecord>& scans() = 0;
+};
+
+}  // namespace panoloc::server
+
+#endif  // PANOLOC_SERVER_BACKEND_H_

@@ -1,0 +1,507 @@
+#include "server/conversions.h"
+
+#include <cmath>
+#include <utility>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+
+namespace panoloc::server {
+namespace {
+
+namespace v1 = panoloc::v1;
+
+absl::Status Invalid(const std::string& field, const std::string& what) {
+  return absl::InvalidArgumentError(absl::StrCat(field, ": ", what));
+}
+
+bool AllFinite(std::initializer_list<double> values) {
+  for (double v : values) {
+    if (!std::isfinite(v)) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+grpc::Status ToGrpcStatus(const absl::Status& status) {
+  if (status.ok()) return grpc::Status::OK;
+  return grpc::Status(static_cast<grpc::StatusCode>(status.code()),
+                      std::string(status.message()));
+}
+
+void ToProto(double stamp_s, google::protobuf::Timestamp* out) {
+  if (!std::isfinite(stamp_s)) stamp_s = 0.0;
+  double seconds = std::floor(stamp_s);
+  int nanos = static_cast<int>(std::llround((stamp_s - seconds) * 1e9));
+  if (nanos >= 1000000000) {
+    seconds += 1.0;
+    nanos -= 1000000000;
+  }
+  out->set_seconds(static_cast<int64_t>(seconds));
+  out->set_nanos(nanos);
+}
+
+double SecondsFromProto(const google::protobuf::Timestamp& stamp) {
+  return static_cast<double>(stamp.seconds()) + 1e-9 * stamp.nanos();
+}
+
+v1::Mode ToProto(core::EngineMode mode) {
+  switch (mode) {
+    case core::EngineMode::kChained:
+      return v1::MODE_CHAINED;
+    case core::EngineMode::kBestMatch:
+      return v1::MODE_BEST_MATCH;
+    case core::EngineMode::kMapping:
+      return v1::MODE_MAPPING;
+    case core::EngineMode::kLocalizeOnly:
+      return v1::MODE_LOCALIZE_ONLY;
+  }
+  return v1::MODE_UNSPECIFIED;
+}
+
+absl::StatusOr<core::EngineMode> ModeFromProto(int mode, const std::string& field) {
+  switch (mode) {
+    case v1::MODE_CHAINED:
+      return core::EngineMode::kChained;
+    case v1::MODE_BEST_MATCH:
+      return core::EngineMode::kBestMatch;
+    case v1::MODE_MAPPING:
+      return core::EngineMode::kMapping;
+    case v1::MODE_LOCALIZE_ONLY:
+      return core::EngineMode::kLocalizeOnly;
+    default:
+      return Invalid(field, absl::StrCat("unknown or unspecified mode ", mode));
+  }
+}
+
+v1::PoseStatus ToProto(core::PoseStatus status) {
+  switch (status) {
+    case core::PoseStatus::kComplete:
+      return v1::POSE_STATUS_COMPLETE;
+    case core::PoseStatus::kPartial:
+      return v1::POSE_STATUS_PARTIAL;
+    case core::PoseStatus::kLost:
+      return v1::POSE_STATUS_LOST;
+  }
+  return v1::POSE_STATUS_UNSPECIFIED;
+}
+
+v1::PoseStatus ToProto(core::LocalizationStatus status) {
+  switch (status) {
+    case core::LocalizationStatus::kComplete:
+      return v1::POSE_STATUS_COMPLETE;
+    case core::LocalizationStatus::kPartial:
+      return v1::POSE_STATUS_PARTIAL;
+    case core::LocalizationStatus::kFailed:
+      return v1::POSE_STATUS_LOST;
+  }
+  return v1::POSE_STATUS_UNSPECIFIED;
+}
+
+void ToProto(const Eigen::Matrix3d& covariance, v1::Covariance3* out) {
+  out->clear_values();
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) out->add_values(covariance(r, c));
+  }
+}
+
+absl::StatusOr<Eigen::Matrix3d> CovarianceFromProto(const v1::Covariance3& covariance,
+                                                    const std::string& field) {
+  if (covariance.values_size() != 9) {
+    return Invalid(field, absl::StrCat("needs 9 values (row-major 3x3), got ",
+                                       covariance.values_size()));
+  }
+  Eigen::Matrix3d m;
+  for (int i = 0; i < 9; ++i) {
+    const double v = covariance.values(i);
+    if (!std::isfinite(v)) return Invalid(field, "values must be finite");
+    m(i / 3, i % 3) = v;
+  }
+  for (int i = 0; i < 3; ++i) {
+    if (m(i, i) < 0.0) return Invalid(field, "diagonal must be non-negative");
+  }
+  if (!m.isApprox(m.transpose(), 1e-9) && (m - m.transpose()).cwiseAbs().maxCoeff() > 1e-12) {
+    return Invalid(field, "must be symmetric");
+  }
+  return m;
+}
+
+void ToProto(const core::Pose2& pose, v1::Pose2D* out) {
+  out->set_x_m(pose.x());
+  out->set_y_m(pose.y());
+  out->set_theta_rad(pose.phi());
+}
+
+absl::StatusOr<core::Pose2> PoseFromProto(const v1::Pose2D& pose, const std::string& field) {
+  if (!AllFinite({pose.x_m(), pose.y_m(), pose.theta_rad()})) {
+    return Invalid(field, "x_m, y_m and theta_rad must be finite");
+  }
+  return core::Pose2(pose.x_m(), pose.y_m(), pose.theta_rad());
+}
+
+void ToProto(const core::SensorInfo& sensor, v1::SensorInfo* out) {
+  out->set_field_of_view_rad(sensor.field_of_view_rad);
+  out->set_angular_resolution_rad(sensor.angular_resolution_rad);
+  out->set_min_range_m(sensor.min_range_m);
+  out->set_max_range_m(sensor.max_range_m);
+}
+
+namespace {
+
+absl::StatusOr<core::SensorInfo> SensorFromProto(const v1::SensorInfo& s,
+                                                 const std::string& field) {
+  core::SensorInfo sensor;
+  sensor.field_of_view_rad = s.field_of_view_rad();
+  sensor.angular_resolution_rad = s.angular_resolution_rad();
+  sensor.min_range_m = s.min_range_m();
+  sensor.max_range_m = s.max_range_m();
+  if (absl::Status st = core::Validate(sensor); !st.ok()) {
+    return Invalid(field, std::string(st.message()));
+  }
+  return sensor;
+}
+
+}  // namespace
+
+void ToProto(const core::Scan& scan, int64_t sequence, v1::Scan* out) {
+  ToProto(scan.stamp_s(), out->mutable_stamp());
+  ToProto(scan.sensor(), out->mutable_sensor());
+  out->mutable_ranges_m()->Assign(scan.ranges_m().begin(), scan.ranges_m().end());
+  out->mutable_angles_rad()->Assign(scan.angles_rad().begin(), scan.angles_rad().end());
+  out->clear_amplitudes();
+  for (uint8_t a : scan.amplitudes()) out->add_amplitudes(a);
+  out->set_sequence(sequence);
+}
+
+absl::StatusOr<core::Scan> ScanFromProto(const v1::Scan& scan, const std::string& field) {
+  if (!scan.has_sensor()) return Invalid(field + ".sensor", "required");
+  absl::StatusOr<core::SensorInfo> sensor = SensorFromProto(scan.sensor(), field + ".sensor");
+  if (!sensor.ok()) return sensor.status();
+  if (scan.ranges_m_size() == 0) return Invalid(field + ".ranges_m", "empty scan");
+  if (scan.ranges_m_size() > core::kMaxScanSamples) {
+    return Invalid(field + ".ranges_m",
+                   absl::StrCat("more than ", core::kMaxScanSamples, " samples"));
+  }
+  if (scan.angles_rad_size() != scan.ranges_m_size()) {
+    return Invalid(field + ".angles_rad", "must have one angle per range");
+  }
+  if (scan.amplitudes_size() != 0 && scan.amplitudes_size() != scan.ranges_m_size()) {
+    return Invalid(field + ".amplitudes", "must be empty or one per range");
+  }
+  std::vector<uint8_t> amplitudes;
+  amplitudes.reserve(scan.amplitudes_size());
+  for (uint32_t a : scan.amplitudes()) {
+    if (a > 255) return Invalid(field + ".amplitudes", "values must be in [0, 255]");
+    amplitudes.push_back(static_cast<uint8_t>(a));
+  }
+  absl::StatusOr<core::Scan> out = core::Scan::Create(
+      *sensor, std::vector<double>(scan.ranges_m().begin(), scan.ranges_m().end()),
+      std::vector<double>(scan.angles_rad().begin(), scan.angles_rad().end()),
+      std::move(amplitudes), SecondsFromProto(scan.stamp()));
+  if (!out.ok()) return Invalid(field, std::string(out.status().message()));
+  return out;
+}
+
+void ToProto(const core::SegmentScan& scan, v1::SegmentScan* out) {
+  ToProto(scan.stamp_s, out->mutable_stamp());
+  ToProto(scan.sensor, out->mutable_sensor());
+  out->set_cyclic(scan.cyclic);
+  out->clear_segments();
+  for (const core::LineSegment& s : scan.segments) {
+    v1::LineSegment* p = out->add_segments();
+    p->set_a_m(s.a_m);
+    p->set_alpha_rad(s.alpha_rad);
+    p->set_rho_s_rad(s.rho_s_rad);
+    p->set_rho_e_rad(s.rho_e_rad);
+    p->set_num_points(s.num_points);
+    p->set_mean_x_m(s.mean.x());
+    p->set_mean_y_m(s.mean.y());
+    for (int i = 0; i < 4; ++i) p->add_covariance(s.covariance(i / 2, i % 2));
+    p->set_lambda1(s.lambda1);
+    p->set_lambda2(s.lambda2);
+    p->set_start_x_m(s.start_point.x());
+    p->set_start_y_m(s.start_point.y());
+    p->set_end_x_m(s.end_point.x());
+    p->set_end_y_m(s.end_point.y());
+    p->set_first_index(s.first_index);
+    p->set_last_index(s.last_index);
+  }
+  out->clear_corners();
+  for (const core::Corner& c : scan.corners) {
+    v1::Corner* p = out->add_corners();
+    p->set_first_segment(c.first_segment);
+    p->set_second_segment(c.second_segment);
+    p->set_alpha_first_rad(c.alpha_first_rad);
+    p->set_alpha_second_rad(c.alpha_second_rad);
+    p->set_r_m(c.r_m);
+    p->set_rho_rad(c.rho_rad);
+    p->set_x_m(c.point.x());
+    p->set_y_m(c.point.y());
+  }
+}
+
+absl::StatusOr<core::SegmentScan> SegmentScanFromProto(const v1::SegmentScan& scan,
+                                                       const std::string& field) {
+  core::SegmentScan out;
+  if (!scan.has_sensor()) return Invalid(field + ".sensor", "required");
+  absl::StatusOr<core::SensorInfo> sensor = SensorFromProto(scan.sensor(), field + ".sensor");
+  if (!sensor.ok()) return sensor.status();
+  out.sensor = *sensor;
+  out.cyclic = scan.cyclic();
+  out.stamp_s = SecondsFromProto(scan.stamp());
+  if (scan.segments_size() > core::kMaxScanSamples) {
+    return Invalid(field + ".segments", "too many segments");
+  }
+  double previous_rho_s = -INFINITY;
+  for (int i = 0; i < scan.segments_size(); ++i) {
+    const v1::LineSegment& p = scan.segments(i);
+    const std::string name = absl::StrCat(field, ".segments[", i, "]");
+    if (!AllFinite({p.a_m(), p.alpha_rad(), p.rho_s_rad(), p.rho_e_rad(), p.mean_x_m(),
+                    p.mean_y_m(), p.lambda1(), p.lambda2(), p.start_x_m(), p.start_y_m(),
+                    p.end_x_m(), p.end_y_m()})) {
+      return Invalid(name, "values must be finite");
+    }
+    if (p.num_points() < 2) return Invalid(name + ".num_points", "must be >= 2");
+    if (p.a_m() < 0.0) return Invalid(name + ".a_m", "must be >= 0");
+    if (p.alpha_rad() < -M_PI || p.alpha_rad() >= M_PI) {
+      return Invalid(name + ".alpha_rad", "must be in [-pi, pi)");
+    }
+    if (p.rho_e_rad() < p.rho_s_rad()) {
+      return Invalid(name + ".rho_e_rad", "must be >= rho_s_rad");
+    }
+    if (p.rho_s_rad() < previous_rho_s) {
+      return Invalid(name + ".rho_s_rad", "segments must be sorted by rho_s_rad");
+    }
+    previous_rho_s = p.rho_s_rad();
+    if (!(p.lambda1() >= p.lambda2() && p.lambda2() >= 0.0)) {
+      return Invalid(name, "needs lambda1 >= lambda2 >= 0");
+    }
+    if (p.covariance_size() != 4) return Invalid(name + ".covariance", "needs 4 values");
+    core::LineSegment s;
+    s.a_m = p.a_m();
+    s.alpha_rad = p.alpha_rad();
+    s.rho_s_rad = p.rho_s_rad();
+    s.rho_e_rad = p.rho_e_rad();
+    s.num_points = p.num_points();
+    s.mean = Eigen::Vector2d(p.mean_x_m(), p.mean_y_m());
+    for (int k = 0; k < 4; ++k) {
+      if (!std::isfinite(p.covariance(k))) {
+        return Invalid(name + ".covariance", "values must be finite");
+      }
+      s.covariance(k / 2, k % 2) = p.covariance(k);
+    }
+    s.lambda1 = p.lambda1();
+    s.lambda2 = p.lambda2();
+    // (4.10): the normal points away from the sensor, the direction counter-clockwise.
+    s.v2 = Eigen::Vector2d(std::cos(s.alpha_rad), std::sin(s.alpha_rad));
+    s.v1 = Eigen::Vector2d(-s.v2.y(), s.v2.x());
+    s.start_point = Eigen::Vector2d(p.start_x_m(), p.start_y_m());
+    s.end_point = Eigen::Vector2d(p.end_x_m(), p.end_y_m());
+    s.first_index = p.first_index();
+    s.last_index = p.last_index();
+    out.segments.push_back(s);
+  }
+  for (int i = 0; i < scan.corners_size(); ++i) {
+    const v1::Corner& p = scan.corners(i);
+    const std::string name = absl::StrCat(field, ".corners[", i, "]");
+    if (p.first_segment() < 0 || p.first_segment() >= out.size() || p.second_segment() < 0 ||
+        p.second_segment() >= out.size()) {
+      return Invalid(name, "segment index out of range");
+    }
+    if (!AllFinite({p.alpha_first_rad(), p.alpha_second_rad(), p.r_m(), p.rho_rad(), p.x_m(),
+                    p.y_m()})) {
+      return Invalid(name, "values must be finite");
+    }
+    core::Corner c;
+    c.first_segment = p.first_segment();
+    c.second_segment = p.second_segment();
+    c.alpha_first_rad = p.alpha_first_rad();
+    c.alpha_second_rad = p.alpha_second_rad();
+    c.r_m = p.r_m();
+    c.rho_rad = p.rho_rad();
+    c.point = Eigen::Vector2d(p.x_m(), p.y_m());
+    out.corners.push_back(c);
+  }
+  return out;
+}
+
+void ToProto(const PoseRecord& record, v1::PoseUpdate* out) {
+  const core::PoseEstimate& e = record.estimate;
+  out->set_scan_sequence(record.scan_sequence);
+  ToProto(record.scan_stamp_s, out->mutable_scan_stamp());
+  out->set_status(ToProto(e.status));
+  ToProto(e.pose, out->mutable_pose());
+  ToProto(e.covariance, out->mutable_covariance());
+  out->set_well_determined_direction_x(record.well_determined_direction.x());
+  out->set_well_determined_direction_y(record.well_determined_direction.y());
+  out->set_well_determined_sigma_m(record.well_determined_sigma_m);
+  out->set_frame(e.frame);
+  out->set_node(e.node);
+  out->set_q(e.q);
+  out->set_ambiguous(e.ambiguous);
+  const int64_t latency_ns = absl::ToInt64Nanoseconds(record.latency);
+  out->mutable_latency()->set_seconds(latency_ns / 1000000000);
+  out->mutable_latency()->set_nanos(static_cast<int32_t>(latency_ns % 1000000000));
+  out->set_epoch(record.epoch);
+  out->set_mode(ToProto(record.mode));
+}
+
+void ToProto(const core::PoseHypothesis& h, v1::Hypothesis* out) {
+  out->set_node(h.node);
+  out->set_frame(h.frame);
+  ToProto(h.pose, out->mutable_pose());
+  ToProto(h.covariance, out->mutable_covariance());
+  out->set_status(ToProto(h.status));
+  out->set_q(h.q);
+  out->set_similarity(h.similarity);
+}
+
+void ToProto(const storage::MapInfo& info, v1::MapInfo* out) {
+  out->set_name(info.name);
+  out->set_id(info.id);
+  ToProto(info.created_unix_s, out->mutable_created());
+  out->set_num_frames(info.num_frames);
+  out->set_num_nodes(info.num_nodes);
+  out->set_num_edges(info.num_edges);
+}
+
+void ToProto(const core::Node& node, bool include_scan, v1::Node* out) {
+  out->set_id(node.id);
+  out->set_frame(node.frame);
+  ToProto(node.pose, out->mutable_pose());
+  ToProto(node.covariance, out->mutable_covariance());
+  ToProto(node.stamp_s, out->mutable_stamp());
+  out->set_num_segments(node.scan.size());
+  if (include_scan) {
+    ToProto(node.scan, out->mutable_segments());
+    if (node.raw_scan.has_value()) ToProto(*node.raw_scan, 0, out->mutable_raw_scan());
+  }
+}
+
+void ToProto(const core::Edge& edge, v1::Edge* out) {
+  out->set_from(edge.from);
+  out->set_to(edge.to);
+  const core::EdgeAttributes& a = edge.attributes;
+  out->set_kind(static_cast<v1::EdgeKind>(static_cast<int>(a.kind)));
+  for (const Eigen::Vector2d& w : a.waypoints) {
+    v1::Point2D* p = out->add_waypoints();
+    p->set_x_m(w.x());
+    p->set_y_m(w.y());
+  }
+  out->set_bearing_rad(a.bearing_rad);
+  out->set_directive(static_cast<v1::TopologicalDirective>(static_cast<int>(a.directive)));
+  out->set_has_length(a.length_m.has_value());
+  out->set_length_m(a.length_m.value_or(0.0));
+}
+
+absl::StatusOr<core::Edge> EdgeFromProto(const v1::Edge& edge, const std::string& field) {
+  core::Edge out;
+  out.from = edge.from();
+  out.to = edge.to();
+  if (edge.kind() < v1::EDGE_KIND_DIRECT || edge.kind() > v1::EDGE_KIND_TOPOLOGICAL) {
+    return Invalid(field + ".kind", "unknown edge kind");
+  }
+  if (edge.directive() < v1::DIRECTIVE_NONE || edge.directive() > v1::DIRECTIVE_GO_STRAIGHT) {
+    return Invalid(field + ".directive", "unknown directive");
+  }
+  core::EdgeAttributes& a = out.attributes;
+  a.kind = static_cast<core::EdgeKind>(static_cast<int>(edge.kind()));
+  for (const v1::Point2D& p : edge.waypoints()) {
+    if (!AllFinite({p.x_m(), p.y_m()})) return Invalid(field + ".waypoints", "must be finite");
+    a.waypoints.emplace_back(p.x_m(), p.y_m());
+  }
+  a.bearing_rad = edge.bearing_rad();
+  a.directive = static_cast<core::TopologicalDirective>(static_cast<int>(edge.directive()));
+  if (edge.has_length()) a.length_m = edge.length_m();
+  if (absl::Status st = core::Validate(a); !st.ok()) {
+    return Invalid(field, std::string(st.message()));
+  }
+  return out;
+}
+
+void ToProto(const core::Route& route, v1::Route* out) {
+  for (core::NodeId n : route.nodes) out->add_nodes(n);
+  for (const core::RouteStep& step : route.steps) {
+    v1::RouteStep* p = out->add_steps();
+    ToProto(step.edge, p->mutable_edge());
+    p->set_reversed(step.reversed);
+    p->set_length_m(step.length_m);
+  }
+  out->set_length_m(route.length_m);
+}
+
+void ToProto(const core::GraphMap& map, v1::MapArchive* out) {
+  for (core::FrameId id : map.FrameIds()) {
+    v1::Frame* f = out->add_frames();
+    f->set_id(id);
+    f->set_label(map.FindFrame(id)->label);
+  }
+  for (core::NodeId id : map.NodeIds()) ToProto(*map.FindNode(id), true, out->add_nodes());
+  for (const core::Edge& e : map.Edges()) ToProto(e, out->add_edges());
+}
+
+absl::StatusOr<core::GraphMap> MapFromProto(const v1::MapArchive& archive) {
+  core::GraphMap map;
+  for (int i = 0; i < archive.frames_size(); ++i) {
+    const v1::Frame& f = archive.frames(i);
+    core::Frame frame;
+    frame.id = f.id();
+    frame.label = f.label();
+    if (frame.id < 0) return Invalid(absl::StrCat("frames[", i, "].id"), "must be >= 0");
+    if (absl::StatusOr<core::FrameId> s = map.AddFrame(frame); !s.ok()) {
+      return Invalid(absl::StrCat("frames[", i, "]"), std::string(s.status().message()));
+    }
+  }
+  for (int i = 0; i < archive.nodes_size(); ++i) {
+    const v1::Node& p = archive.nodes(i);
+    const std::string name = absl::StrCat("nodes[", i, "]");
+    if (p.id() < 0) return Invalid(name + ".id", "must be >= 0");
+    core::Node node;
+    node.id = p.id();
+    node.frame = p.frame();
+    absl::StatusOr<core::Pose2> pose = PoseFromProto(p.pose(), name + ".pose");
+    if (!pose.ok()) return pose.status();
+    node.pose = *pose;
+    absl::StatusOr<Eigen::Matrix3d> cov = CovarianceFromProto(p.covariance(), name + ".covariance");
+    if (!cov.ok()) return cov.status();
+    node.covariance = *cov;
+    node.stamp_s = SecondsFromProto(p.stamp());
+    absl::StatusOr<core::SegmentScan> scan = SegmentScanFromProto(p.segments(), name + ".segments");
+    if (!scan.ok()) return scan.status();
+    node.scan = std::move(*scan);
+    if (p.has_raw_scan()) {
+      absl::StatusOr<core::Scan> raw = ScanFromProto(p.raw_scan(), name + ".raw_scan");
+      if (!raw.ok()) return raw.status();
+      node.raw_scan = std::move(*raw);
+    }
+    if (absl::StatusOr<core::NodeId> s = map.AddNode(std::move(node)); !s.ok()) {
+      return Invalid(name, std::string(s.status().message()));
+    }
+  }
+  for (int i = 0; i < archive.edges_size(); ++i) {
+    const std::string name = absl::StrCat("edges[", i, "]");
+    absl::StatusOr<core::Edge> edge = EdgeFromProto(archive.edges(i), name);
+    if (!edge.ok()) return edge.status();
+    if (absl::Status s = map.AddEdge(*edge); !s.ok()) {
+      return Invalid(name, std::string(s.message()));
+    }
+  }
+  return map;
+}
+
+void ToProto(const ScannerState& state, v1::ScannerInfo* out) {
+  out->set_model(state.info.model);
+  out->set_source(state.info.source);
+  out->set_field_of_view_rad(state.info.field_of_view_rad);
+  out->set_samples_per_revolution(state.info.samples_per_revolution);
+  out->set_health(hw::HealthStateName(state.health.state));
+  out->set_reason(state.health.reason);
+  v1::ScannerConfig* c = out->mutable_config();
+  c->set_sampling_rate_hz(state.config.sampling_rate_hz);
+  c->set_mirror_speed_rpm(state.config.mirror_speed_rpm);
+  c->set_max_range_m(state.config.max_range_m);
+  c->set_laser_on(state.config.laser_on);
+}
+
+}  // namespace panoloc::server

@@ -1,0 +1,362 @@
+#include "server/core_backend.h"
+
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
+#include <Eigen/Eigenvalues>
+
+#include "absl/strings/str_cat.h"
+
+namespace panoloc::server {
+namespace {
+
+bool UsesStoredMap(core::EngineMode mode) {
+  return mode == core::EngineMode::kMapping || mode == core::EngineMode::kLocalizeOnly;
+}
+
+// Keeps the hypotheses compatible with the prior: same frame and within 3 sigma in position
+// (the Mahalanobis distance under the sum of both covariances).
+void FilterByPrior(const core::PoseHypothesis& prior, core::RelocalizationResult& result) {
+  std::vector<core::PoseHypothesis> kept;
+  for (const core::PoseHypothesis& h : result.hypotheses) {
+    if (h.frame != prior.frame) continue;
+    const Eigen::Vector2d d = h.pose.translation() - prior.pose.translation();
+    const Eigen::Matrix2d c = prior.covariance.topLeftCorner<2, 2>() +
+                              h.covariance.topLeftCorner<2, 2>() +
+                              1e-6 * Eigen::Matrix2d::Identity();
+    if (d.dot(c.ldlt().solve(d)) <= 9.0) kept.push_back(h);
+  }
+  result.hypotheses = std::move(kept);
+  if (result.hypotheses.size() < 2) result.ambiguous = false;
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<CoreBackend>> CoreBackend::Create(
+    CoreBackendOptions options, std::unique_ptr<hw::Scanner> scanner) {
+  if (options.db_path.empty()) return absl::InvalidArgumentError("db_path: required");
+  if (absl::Status s = core::Validate(options.engine); !s.ok()) return s;
+  if (absl::Status s = core::Validate(options.extractor); !s.ok()) return s;
+  if (absl::Status s = core::Validate(options.relocalization); !s.ok()) return s;
+  if (options.scan_timeout <= absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("scan_timeout: must be > 0");
+  }
+  absl::StatusOr<std::unique_ptr<storage::MapStore>> store =
+      storage::MapStore::Open(options.db_path);
+  if (!store.ok()) return store.status();
+  const core::EngineMode mode = options.engine.mode;
+  const std::string map_name = options.map_name;
+  std::unique_ptr<CoreBackend> backend(
+      new CoreBackend(std::move(options), std::move(scanner), std::move(*store)));
+  if (absl::Status s = backend->SetMode(mode, map_name); !s.ok()) return s;
+  return backend;
+}
+
+CoreBackend::CoreBackend(CoreBackendOptions options, std::unique_ptr<hw::Scanner> scanner,
+                         std::unique_ptr<storage::MapStore> store)
+    : options_(std::move(options)),
+      scanner_(std::move(scanner)),
+      start_time_(absl::Now()),
+      store_(std::move(store)) {}
+
+CoreBackend::~CoreBackend() { Stop(); }
+
+absl::Status CoreBackend::Start() {
+  if (started_) return absl::FailedPreconditionError("already started");
+  if (scanner_ != nullptr) {
+    if (absl::Status s = scanner_->Open(); !s.ok()) return s;
+    if (absl::Status s = scanner_->Start(); !s.ok()) return s;
+  }
+  started_ = true;
+  {
+    absl::MutexLock lock(&state_mu_);
+    serving_ = true;
+  }
+  if (scanner_ != nullptr) thread_ = std::thread([this] { Run(); });
+  return absl::OkStatus();
+}
+
+void CoreBackend::Stop() {
+  stop_ = true;
+  if (thread_.joinable()) thread_.join();
+  if (started_ && scanner_ != nullptr) {
+    (void)scanner_->Stop();
+    (void)scanner_->Close();
+  }
+  started_ = false;
+  {
+    absl::MutexLock lock(&state_mu_);
+    serving_ = false;
+  }
+  poses_.Close();
+  scans_.Close();
+}
+
+void CoreBackend::SetError(const std::string& error) {
+  absl::MutexLock lock(&state_mu_);
+  last_error_ = error;
+}
+
+void CoreBackend::Run() {
+  while (!stop_) {
+    absl::StatusOr<hw::ScanReading> reading = scanner_->NextScan(options_.scan_timeout);
+    if (!reading.ok()) {
+      if (absl::IsDeadlineExceeded(reading.status())) continue;
+      SetError(absl::StrCat("scanner: ", reading.status().message()));
+      // A finished source (OutOfRange) or a device that is down: wait and retry until stopped.
+      for (int i = 0; i < 10 && !stop_; ++i) absl::SleepFor(absl::Milliseconds(10));
+      continue;
+    }
+    ProcessReading(std::move(*reading), absl::Now());
+  }
+}
+
+void CoreBackend::ProcessReading(hw::ScanReading reading, absl::Time arrival) {
+  absl::StatusOr<core::SegmentScan> segments =
+      core::ExtractSegments(reading.scan, options_.extractor);
+  if (!segments.ok()) {
+    SetError(absl::StrCat("extraction: ", segments.status().message()));
+    return;
+  }
+  if (scans_.num_subscribers() > 0) {
+    scans_.Publish(ScanRecord{reading.scan, *segments, reading.sequence});
+  }
+  PoseRecord record;
+  std::optional<storage::MapId> persist_to;
+  storage::MapUpdate update;
+  {
+    absl::MutexLock lock(&engine_mu_);
+    if (!engine_.has_value()) return;
+    absl::StatusOr<core::PoseEstimate> estimate =
+        engine_->engine.Process(*segments, std::optional<core::Scan>(reading.scan));
+    if (!estimate.ok()) {
+      SetError(absl::StrCat("engine: ", estimate.status().message()));
+      return;
+    }
+    record.estimate = std::move(*estimate);
+    record.mode = engine_->mode;
+    persist_to = engine_->persist_to;
+    if (persist_to.has_value()) {
+      const core::GraphMap& map = engine_->engine.map();
+      if (record.estimate.new_frame.has_value()) {
+        if (const core::Frame* f = map.FindFrame(*record.estimate.new_frame)) {
+          update.frames.push_back(*f);
+        }
+      }
+      if (record.estimate.new_node.has_value()) {
+        if (const core::Node* n = map.FindNode(*record.estimate.new_node)) {
+          update.nodes.push_back(*n);
+        }
+      }
+      for (const auto& [from, to] : record.estimate.new_edges) {
+        if (const core::Edge* e = map.FindEdge(from, to)) update.edges.push_back(*e);
+      }
+    }
+  }
+  if (persist_to.has_value() && !update.empty()) {
+    absl::MutexLock lock(&store_mu_);
+    if (absl::Status s = store_->Write(*persist_to, update); !s.ok()) {
+      SetError(absl::StrCat("storage: ", s.message()));
+    }
+  }
+  record.scan_sequence = reading.sequence;
+  record.scan_stamp_s = reading.scan.stamp_s();
+  if (record.estimate.status == core::PoseStatus::kPartial) {
+    // The determined direction is perpendicular to the degenerate one; its sigma from C_xy.
+    const Eigen::Vector2d d = record.estimate.degenerate_direction;
+    const Eigen::Vector2d w = d.norm() > 0.0 ? Eigen::Vector2d(-d.y(), d.x()).normalized()
+                                             : Eigen::Vector2d::Zero();
+    record.well_determined_direction = w;
+    const double variance = w.dot(record.estimate.covariance.topLeftCorner<2, 2>() * w);
+    record.well_determined_sigma_m = std::sqrt(std::max(0.0, variance));
+  }
+  {
+    absl::MutexLock lock(&state_mu_);
+    ++scans_processed_;
+    const bool localized = record.estimate.status != core::PoseStatus::kLost;
+    if (localized && !localized_) ++epoch_;
+    localized_ = localized;
+    record.epoch = epoch_;
+    record.latency = absl::Now() - arrival;
+    last_pose_ = record;
+  }
+  poses_.Publish(record);
+}
+
+BackendStatus CoreBackend::GetStatus() {
+  BackendStatus status;
+  status.start_time = start_time_;
+  {
+    absl::MutexLock lock(&state_mu_);
+    status.serving = serving_;
+    status.scans_processed = scans_processed_;
+    status.last_pose = last_pose_;
+    status.last_error = last_error_;
+  }
+  {
+    absl::MutexLock lock(&engine_mu_);
+    if (engine_.has_value()) {
+      status.mode = engine_->mode;
+      status.map_name = engine_->map_name;
+      status.map_nodes = engine_->engine.map().num_nodes();
+    }
+  }
+  status.has_scanner = scanner_ != nullptr;
+  if (scanner_ != nullptr) {
+    status.scanner_model = scanner_->device_info().model;
+    status.scanner_health = scanner_->health();
+  }
+  return status;
+}
+
+absl::StatusOr<CoreBackend::EngineState> CoreBackend::MakeEngine(core::EngineMode mode,
+                                                                 const std::string& map_name) {
+  core::EngineOptions engine_options = options_.engine;
+  engine_options.mode = mode;
+  core::GraphMap map;
+  std::optional<storage::MapId> persist_to;
+  if (mode == core::EngineMode::kLocalizeOnly && map_name.empty()) {
+    return absl::InvalidArgumentError("map_name: required for LOCALIZE_ONLY");
+  }
+  if (!UsesStoredMap(mode) && !map_name.empty()) {
+    return absl::InvalidArgumentError("map_name: only MAPPING and LOCALIZE_ONLY use a map");
+  }
+  if (!map_name.empty()) {
+    absl::MutexLock lock(&store_mu_);
+    absl::StatusOr<storage::MapId> id = mode == core::EngineMode::kMapping
+                                            ? store_->FindOrCreateMap(map_name)
+                                            : store_->FindMap(map_name);
+    if (!id.ok()) return id.status();
+    absl::StatusOr<core::GraphMap> loaded = store_->LoadMap(*id);
+    if (!loaded.ok()) return loaded.status();
+    map = std::move(*loaded);
+    if (mode == core::EngineMode::kMapping) persist_to = *id;
+  }
+  absl::StatusOr<core::Engine> engine = core::Engine::Create(engine_options, std::move(map));
+  if (!engine.ok()) return engine.status();
+  return EngineState{std::move(*engine), mode, map_name, persist_to};
+}
+
+absl::Status CoreBackend::SetMode(core::EngineMode mode, const std::string& map_name) {
+  absl::StatusOr<EngineState> state = MakeEngine(mode, map_name);
+  if (!state.ok()) return state.status();
+  absl::MutexLock lock(&engine_mu_);
+  engine_.reset();
+  engine_.emplace(std::move(*state));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<core::RelocalizationResult> CoreBackend::Relocalize(const RelocalizeQuery& query) {
+  core::SegmentScan segments;
+  if (query.segments.has_value()) {
+    segments = *query.segments;
+  } else if (query.scan.has_value()) {
+    absl::StatusOr<core::SegmentScan> extracted =
+        core::ExtractSegments(*query.scan, options_.extractor);
+    if (!extracted.ok()) return extracted.status();
+    segments = std::move(*extracted);
+  } else {
+    return absl::InvalidArgumentError("input: a scan or segments is required");
+  }
+  core::GraphMap map;
+  if (query.map_name.empty()) {
+    absl::MutexLock lock(&engine_mu_);
+    if (engine_.has_value()) map = engine_->engine.map();
+  } else {
+    absl::MutexLock lock(&store_mu_);
+    absl::StatusOr<storage::MapId> id = store_->FindMap(query.map_name);
+    if (!id.ok()) return id.status();
+    absl::StatusOr<core::GraphMap> loaded = store_->LoadMap(*id);
+    if (!loaded.ok()) return loaded.status();
+    map = std::move(*loaded);
+  }
+  if (map.empty()) {
+    return absl::FailedPreconditionError(
+        query.map_name.empty() ? "the engine's map has no nodes yet"
+                               : absl::StrCat("map '", query.map_name, "' has no nodes"));
+  }
+  core::RelocalizationOptions options = options_.relocalization;
+  options.max_hypotheses = std::max(1, query.max_hypotheses);
+  core::RelocalizationResult result = core::Relocalize(segments, map, options);
+  if (query.prior.has_value()) FilterByPrior(*query.prior, result);
+  return result;
+}
+
+absl::StatusOr<storage::MapInfo> CoreBackend::InfoOf(const std::string& name) {
+  absl::StatusOr<std::vector<storage::MapInfo>> maps = store_->ListMaps();
+  if (!maps.ok()) return maps.status();
+  for (const storage::MapInfo& info : *maps) {
+    if (info.name == name) return info;
+  }
+  return absl::NotFoundError(absl::StrCat("no map named '", name, "'"));
+}
+
+absl::StatusOr<std::vector<storage::MapInfo>> CoreBackend::ListMaps() {
+  absl::MutexLock lock(&store_mu_);
+  return store_->ListMaps();
+}
+
+absl::StatusOr<storage::MapInfo> CoreBackend::CreateMap(const std::string& name) {
+  absl::MutexLock lock(&store_mu_);
+  absl::StatusOr<storage::MapId> id = store_->CreateMap(name);
+  if (!id.ok()) return id.status();
+  return InfoOf(name);
+}
+
+absl::Status CoreBackend::DeleteMap(const std::string& name) {
+  {
+    absl::MutexLock lock(&engine_mu_);
+    if (engine_.has_value() && engine_->map_name == name) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("map '", name, "' is in use by the engine; change the mode first"));
+    }
+  }
+  absl::MutexLock lock(&store_mu_);
+  absl::StatusOr<storage::MapId> id = store_->FindMap(name);
+  if (!id.ok()) return id.status();
+  return store_->DeleteMap(*id);
+}
+
+absl::StatusOr<storage::MapInfo> CoreBackend::GetMap(const std::string& name) {
+  absl::MutexLock lock(&store_mu_);
+  return InfoOf(name);
+}
+
+absl::StatusOr<core::GraphMap> CoreBackend::LoadMap(const std::string& name, bool raw_scans) {
+  absl::MutexLock lock(&store_mu_);
+  absl::StatusOr<storage::MapId> id = store_->FindMap(name);
+  if (!id.ok()) return id.status();
+  storage::LoadOptions load;
+  load.raw_scans = raw_scans;
+  return store_->LoadMap(*id, load);
+}
+
+absl::StatusOr<storage::MapInfo> CoreBackend::ImportMap(const std::string& name,
+                                                        const core::GraphMap& map) {
+  absl::MutexLock lock(&store_mu_);
+  absl::StatusOr<storage::MapId> id = store_->CreateMap(name);
+  if (!id.ok()) return id.status();
+  if (absl::Status s = store_->SaveMap(*id, map); !s.ok()) {
+    (void)store_->DeleteMap(*id);
+    return s;
+  }
+  return InfoOf(name);
+}
+
+absl::StatusOr<ScannerState> CoreBackend::GetScanner() {
+  if (scanner_ == nullptr) {
+    return absl::FailedPreconditionError("the server runs without a scanner (--scanner none)");
+  }
+  return ScannerState{scanner_->device_info(), scanner_->config(), scanner_->health()};
+}
+
+absl::StatusOr<ScannerState> CoreBackend::ConfigureScanner(const hw::ScannerConfig& config) {
+  if (scanner_ == nullptr) {
+    return absl::FailedPreconditionError("the server runs without a scanner (--scanner none)");
+  }
+  if (absl::Status s = scanner_->Configure(config); !s.ok()) return s;
+  return GetScanner();
+}
+
+}  // namespace panoloc::server

@@ -1,0 +1,116 @@
+#ifndef PANOLOC_SERVER_CORE_BACKEND_H_
+#define PANOLOC_SERVER_CORE_BACKEND_H_
+
+#include <atomic>
+#include <memory>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/time.h"
+#include "core/engine.h"
+#include "core/segment_extractor.h"
+#include "hw/scanner.h"
+#include "server/backend.h"
+#include "storage/map_store.h"
+
+namespace panoloc::server {
+
+struct CoreBackendOptions {
+  // The SQLite file of the maps; created when absent. Required.
+  std::string db_path;
+  // Engine parameters; `engine.mode` is the initial mode.
+  core::EngineOptions engine;
+  core::SegmentExtractorOptions extractor;
+  core::RelocalizationOptions relocalization;
+  // The initial map: required for kLocalizeOnly (it must exist); for kMapping the map that is
+  // continued (created when absent) and to which new nodes are persisted; empty otherwise.
+  std::string map_name;
+  // How long the pipeline waits for one scan before it checks for a stop, > 0.
+  absl::Duration scan_timeout = absl::Milliseconds(100);
+};
+
+// The real Backend: owns the scanner (optional), the pipeline thread (scanner -> segment
+// extraction -> engine -> pose fan-out, and persistence of what MAPPING adds), and the map
+// store. The engine is single-writer: only the pipeline thread feeds it; SetMode replaces it
+// between two scans. Thread-safe.
+class CoreBackend final : public Backend {
+ public:
+  // Opens the store and creates the engine for the initial mode. `scanner` may be null (no
+  // pipeline: maps and relocalization only).
+  static absl::StatusOr<std::unique_ptr<CoreBackend>> Create(CoreBackendOptions options,
+                                                             std::unique_ptr<hw::Scanner> scanner);
+  ~CoreBackend() override;
+
+  // Opens and starts the scanner and starts the pipeline thread.
+  absl::Status Start();
+  // Stops the pipeline and the scanner and closes the fan-outs so that streams finish.
+  // Idempotent.
+  void Stop();
+
+  BackendStatus GetStatus() override;
+  FanOut<PoseRecord>& poses() override { return poses_; }
+  absl::StatusOr<core::RelocalizationResult> Relocalize(const RelocalizeQuery& query) override;
+  absl::Status SetMode(core::EngineMode mode, const std::string& map_name) override;
+
+  absl::StatusOr<std::vector<storage::MapInfo>> ListMaps() override;
+  absl::StatusOr<storage::MapInfo> CreateMap(const std::string& name) override;
+  absl::Status DeleteMap(const std::string& name) override;
+  absl::StatusOr<storage::MapInfo> GetMap(const std::string& name) override;
+  absl::StatusOr<core::GraphMap> LoadMap(const std::string& name, bool raw_scans) override;
+  absl::StatusOr<storage::MapInfo> ImportMap(const std::string& name,
+                                             const core::GraphMap& map) override;
+
+  absl::StatusOr<ScannerState> GetScanner() override;
+  absl::StatusOr<ScannerState> ConfigureScanner(const hw::ScannerConfig& config) override;
+  FanOut<ScanRecord>& scans() override { return scans_; }
+
+ private:
+  struct EngineState {
+    core::Engine engine;
+    core::EngineMode mode;
+    std::string map_name;
+    std::optional<storage::MapId> persist_to;  // kMapping with a named map
+  };
+
+  CoreBackend(CoreBackendOptions options, std::unique_ptr<hw::Scanner> scanner,
+              std::unique_ptr<storage::MapStore> store);
+  absl::StatusOr<EngineState> MakeEngine(core::EngineMode mode, const std::string& map_name);
+  absl::StatusOr<storage::MapInfo> InfoOf(const std::string& name)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(store_mu_);
+  void Run();
+  void ProcessReading(hw::ScanReading reading, absl::Time arrival);
+  void SetError(const std::string& error);
+
+  const CoreBackendOptions options_;
+  const std::unique_ptr<hw::Scanner> scanner_;
+  const absl::Time start_time_;
+
+  absl::Mutex store_mu_;
+  std::unique_ptr<storage::MapStore> store_ ABSL_GUARDED_BY(store_mu_);
+
+  mutable absl::Mutex engine_mu_;
+  std::optional<EngineState> engine_ ABSL_GUARDED_BY(engine_mu_);
+
+  mutable absl::Mutex state_mu_;
+  int64_t scans_processed_ ABSL_GUARDED_BY(state_mu_) = 0;
+  std::optional<PoseRecord> last_pose_ ABSL_GUARDED_BY(state_mu_);
+  std::string last_error_ ABSL_GUARDED_BY(state_mu_);
+  bool serving_ ABSL_GUARDED_BY(state_mu_) = false;
+  int64_t epoch_ ABSL_GUARDED_BY(state_mu_) = 0;
+  bool localized_ ABSL_GUARDED_BY(state_mu_) = false;
+
+  FanOut<PoseRecord> poses_;
+  FanOut<ScanRecord> scans_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+  bool started_ = false;
+};
+
+}  // namespace panoloc::server
+
+#endif  // PANOLOC_SERVER_CORE_BACKEND_H_
