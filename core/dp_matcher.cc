@@ -716,17 +716,6 @@ class FastMatcher {
   MatchStats stats_;
 };
 
-const char* StatusName(LocalizationStatus status) {
-  switch (status) {
-    case LocalizationStatus::kComplete:
-      return "COMPLETE";
-    case LocalizationStatus::kPartial:
-      return "PARTIAL";
-    case LocalizationStatus::kFailed:
-      return "FAILED";
-  }
-  return "?";
-}
 
 }  // namespace
 
@@ -792,7 +781,8 @@ std::string MatchHypothesis::DebugString() const {
       "Hypothesis{Q=%.6f, lock=(%d,%d)/(%d,%d), T_lock=%s, T_ref_test=%s, status=%s, "
       "pairs[%d]:%s}",
       q, lock_i, lock_j, lock_k, lock_l, T_lock.DebugString(),
-      relative.T_ref_test.DebugString(), StatusName(relative.status), pairs.size(), pairs_str);
+      relative.T_ref_test.DebugString(), LocalizationStatusName(relative.status), pairs.size(),
+      pairs_str);
 }
 
 std::string MatchResult::DebugString() const {

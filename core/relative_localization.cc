@@ -24,17 +24,6 @@ constexpr double kPhiStep = 1e-6;
 
 double Deg(double rad) { return rad * 180.0 / std::numbers::pi; }
 
-const char* StatusName(LocalizationStatus status) {
-  switch (status) {
-    case LocalizationStatus::kComplete:
-      return "COMPLETE";
-    case LocalizationStatus::kPartial:
-      return "PARTIAL";
-    case LocalizationStatus::kFailed:
-      return "FAILED";
-  }
-  return "UNKNOWN";
-}
 
 // Closed-form eigen-decomposition of a symmetric 2x2 matrix: ascending eigenvalues, unit
 // eigenvectors as columns in the same order.
@@ -158,6 +147,18 @@ Eigen::VectorXd WeightsFromVariances(const std::vector<double>& variances) {
 }
 
 }  // namespace
+
+const char* LocalizationStatusName(LocalizationStatus status) {
+  switch (status) {
+    case LocalizationStatus::kComplete:
+      return "COMPLETE";
+    case LocalizationStatus::kPartial:
+      return "PARTIAL";
+    case LocalizationStatus::kFailed:
+      return "FAILED";
+  }
+  return "UNKNOWN";
+}
 
 absl::Status Validate(const RelativeLocalizationOptions& options) {
   if (options.uncertainty != UncertaintyModel::kStandardError &&
@@ -426,7 +427,8 @@ std::string RelativePose::DebugString() const {
   return absl::StrFormat(
       "RelativePose{%s, T_ref_test=%s, sigma=(%.4g m, %.4g m, %.4g deg), pairs=%d, "
       "info_eig=[%.4g, %.4g] 1/m^2, well_determined=(%.4f, %.4f) offset=%.4f m sigma=%.4g m}",
-      StatusName(status), T_ref_test.DebugString(), std::sqrt(std::max(0.0, covariance(0, 0))),
+      LocalizationStatusName(status), T_ref_test.DebugString(),
+      std::sqrt(std::max(0.0, covariance(0, 0))),
       std::sqrt(std::max(0.0, covariance(1, 1))), Deg(std::sqrt(std::max(0.0, covariance(2, 2)))),
       num_pairs, info_eigenvalues(0), info_eigenvalues(1), well_determined_direction.x(),
       well_determined_direction.y(), well_determined_offset_m, well_determined_sigma_m);

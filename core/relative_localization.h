@@ -39,6 +39,9 @@ struct SegmentPair {
 // rotation or both translatory directions are not determined; T_ref_test must not be used.
 enum class LocalizationStatus { kComplete, kPartial, kFailed };
 
+// "COMPLETE", "PARTIAL" or "FAILED".
+const char* LocalizationStatusName(LocalizationStatus status);
+
 // How the variances of b_op (the weights of (6.14)) and of delta_phi are obtained.
 enum class UncertaintyModel {
   // Standard errors of the fitted lines, for a covariance that is statistically consistent
