@@ -33,6 +33,27 @@ absl::Status FromGrpcStatus(const grpc::Status& status) {
   return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
 }
 
+// Reads a server stream until it ends or `on_message` returns false (then the call is
+// cancelled). A stop asked for by the caller and the end of the call's duration are success.
+template <typename Message>
+absl::Status DrainStream(grpc::ClientContext& context, grpc::ClientReader<Message>& reader,
+                         const std::function<bool(const Message&)>& on_message) {
+  Message message;
+  bool stopped = false;
+  while (reader.Read(&message)) {
+    if (!on_message(message)) {
+      stopped = true;
+      context.TryCancel();
+      break;
+    }
+  }
+  grpc::Status status = reader.Finish();
+  if (stopped || status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED) {
+    return absl::OkStatus();
+  }
+  return FromGrpcStatus(status);
+}
+
 absl::StatusOr<std::unique_ptr<Client>> Client::Create(const std::string& address,
                                                        const ClientOptions& options) {
   if (address.empty()) return absl::InvalidArgumentError("server: address required");
@@ -104,20 +125,7 @@ absl::Status Client::StreamPoses(absl::Duration duration, int queue_size,
   request.set_queue_size(queue_size);
   std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader =
       localization_->StreamPoses(&context, request);
-  v1::PoseUpdate update;
-  bool stopped = false;
-  while (reader->Read(&update)) {
-    if (!on_pose(update)) {
-      stopped = true;
-      context.TryCancel();
-      break;
-    }
-  }
-  grpc::Status status = reader->Finish();
-  if (stopped || status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED) {
-    return absl::OkStatus();
-  }
-  return FromGrpcStatus(status);
+  return DrainStream(context, *reader, on_pose);
 }
 
 absl::StatusOr<std::vector<v1::MapInfo>> Client::ListMaps() {
@@ -244,20 +252,7 @@ absl::Status Client::StreamScans(const v1::StreamScansRequest& request, absl::Du
   Prepare(context, duration);
   std::unique_ptr<grpc::ClientReader<v1::ScanUpdate>> reader =
       scanner_->StreamScans(&context, request);
-  v1::ScanUpdate update;
-  bool stopped = false;
-  while (reader->Read(&update)) {
-    if (!on_scan(update)) {
-      stopped = true;
-      context.TryCancel();
-      break;
-    }
-  }
-  grpc::Status status = reader->Finish();
-  if (stopped || status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED) {
-    return absl::OkStatus();
-  }
-  return FromGrpcStatus(status);
+  return DrainStream(context, *reader, on_scan);
 }
 
 }  // namespace panoloc::client
