@@ -34,6 +34,11 @@ struct PoseRecord {
   absl::Duration latency = absl::ZeroDuration();
   // Increases whenever localization was lost and then re-established.
   int64_t epoch = 0;
+  // Wall-clock arrival of the scan at the pipeline (UnixEpoch when unknown).
+  absl::Time arrival = absl::UnixEpoch();
+  // From the scanner, for evaluation: odometry and ground truth at the scan stamp.
+  std::optional<core::Pose2> odometry;
+  std::optional<core::Pose2> truth;
 };
 
 // One scan with its segments, for viewers.

@@ -345,6 +345,15 @@ void ToProto(const PoseRecord& record, v1::PoseUpdate* out) {
   out->mutable_latency()->set_nanos(static_cast<int32_t>(latency_ns % 1000000000));
   out->set_epoch(record.epoch);
   out->set_mode(ToProto(record.mode));
+  if (record.arrival != absl::UnixEpoch()) {
+    ToProto(absl::ToDoubleSeconds(record.arrival - absl::UnixEpoch()), out->mutable_arrival());
+  }
+  if (record.odometry.has_value()) {
+    ToProto(*record.odometry, out->mutable_odometry());
+  }
+  if (record.truth.has_value()) {
+    ToProto(*record.truth, out->mutable_truth());
+  }
 }
 
 void ToProto(const core::PoseHypothesis& h, v1::Hypothesis* out) {

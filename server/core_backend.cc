@@ -162,6 +162,9 @@ void CoreBackend::ProcessReading(hw::ScanReading reading, absl::Time arrival) {
   }
   record.scan_sequence = reading.sequence;
   record.scan_stamp_s = reading.scan.stamp_s();
+  record.arrival = arrival;
+  record.odometry = reading.odometry_pose;
+  record.truth = reading.true_pose;
   if (record.estimate.status == core::PoseStatus::kPartial) {
     // The determined direction is perpendicular to the degenerate one; its sigma from C_xy.
     const Eigen::Vector2d d = record.estimate.degenerate_direction;
