@@ -1,5 +1,7 @@
 add_library(panoloc_storage
+  job_store.cc
   map_store.cc
+  schema.cc
   scan_codec.cc
   sqlite.cc
 )

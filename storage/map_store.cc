@@ -8,108 +8,11 @@
 
 #include "absl/strings/str_cat.h"
 #include "storage/scan_codec.h"
+#include "storage/schema.h"
+#include "storage/status_macros.h"
 
 namespace panoloc::storage {
 namespace {
-
-constexpr int64_t kApplicationId = 0x504C4F43;  // "PLOC"
-
-// Schema version 1. Never edit a released migration; append a new one.
-constexpr char kSchemaV1[] = R"sql(
-CREATE TABLE maps(
-  map_id INTEGER PRIMARY KEY,
-  name TEXT NOT NULL UNIQUE,
-  created_unix_s REAL NOT NULL
-);
-CREATE TABLE frames(
-  map_id INTEGER NOT NULL REFERENCES maps(map_id) ON DELETE CASCADE,
-  frame_id INTEGER NOT NULL,
-  label TEXT NOT NULL DEFAULT '',
-  PRIMARY KEY(map_id, frame_id)
-);
-CREATE TABLE nodes(
-  map_id INTEGER NOT NULL,
-  node_id INTEGER NOT NULL,
-  frame_id INTEGER NOT NULL,
-  x_m REAL NOT NULL,
-  y_m REAL NOT NULL,
-  phi_rad REAL NOT NULL,
-  c_xx REAL NOT NULL,
-  c_xy REAL NOT NULL,
-  c_xphi REAL NOT NULL,
-  c_yy REAL NOT NULL,
-  c_yphi REAL NOT NULL,
-  c_phiphi REAL NOT NULL,
-  stamp_s REAL NOT NULL,
-  PRIMARY KEY(map_id, node_id),
-  FOREIGN KEY(map_id, frame_id) REFERENCES frames(map_id, frame_id) ON DELETE CASCADE
-);
-CREATE INDEX nodes_by_frame ON nodes(map_id, frame_id);
-CREATE TABLE scans(
-  map_id INTEGER NOT NULL,
-  node_id INTEGER NOT NULL,
-  kind INTEGER NOT NULL,
-  format_version INTEGER NOT NULL,
-  data BLOB NOT NULL,
-  PRIMARY KEY(map_id, node_id, kind),
-  FOREIGN KEY(map_id, node_id) REFERENCES nodes(map_id, node_id) ON DELETE CASCADE
-);
-CREATE TABLE edges(
-  map_id INTEGER NOT NULL,
-  from_node INTEGER NOT NULL,
-  to_node INTEGER NOT NULL,
-  kind INTEGER NOT NULL,
-  bearing_rad REAL NOT NULL DEFAULT 0,
-  directive INTEGER NOT NULL DEFAULT 0,
-  length_m REAL,
-  PRIMARY KEY(map_id, from_node, to_node),
-  FOREIGN KEY(map_id, from_node) REFERENCES nodes(map_id, node_id) ON DELETE CASCADE,
-  FOREIGN KEY(map_id, to_node) REFERENCES nodes(map_id, node_id) ON DELETE CASCADE
-);
-CREATE INDEX edges_by_target ON edges(map_id, to_node);
-CREATE TABLE edge_waypoints(
-  map_id INTEGER NOT NULL,
-  from_node INTEGER NOT NULL,
-  to_node INTEGER NOT NULL,
-  seq INTEGER NOT NULL,
-  x_m REAL NOT NULL,
-  y_m REAL NOT NULL,
-  PRIMARY KEY(map_id, from_node, to_node, seq),
-  FOREIGN KEY(map_id, from_node, to_node) REFERENCES edges(map_id, from_node, to_node)
-    ON DELETE CASCADE
-);
-)sql";
-
-struct Migration {
-  int to_version;
-  const char* sql;
-};
-// Ordered; kMigrations[i].to_version == i + 1.
-constexpr Migration kMigrations[] = {
-    {1, kSchemaV1},
-};
-static_assert(std::size(kMigrations) == MapStore::kSchemaVersion);
-
-#define PANOLOC_RETURN_IF_ERROR(expr)         \
-  do {                                        \
-    if (absl::Status _s = (expr); !_s.ok()) { \
-      return _s;                              \
-    }                                         \
-  } while (false)
-
-#define PANOLOC_CONCAT_INNER(a, b) a##b
-#define PANOLOC_CONCAT(a, b) PANOLOC_CONCAT_INNER(a, b)
-#define PANOLOC_ASSIGN_OR_RETURN(lhs, expr) \
-  PANOLOC_ASSIGN_OR_RETURN_IMPL(lhs, expr, PANOLOC_CONCAT(statusor_, __LINE__))
-#define PANOLOC_ASSIGN_OR_RETURN_IMPL(lhs, expr, var) \
-  auto var = (expr);                                  \
-  if (!var.ok()) return var.status();                 \
-  lhs = std::move(*var)
-
-absl::Status Annotate(const absl::Status& s, const std::string& prefix) {
-  if (s.ok()) return s;
-  return absl::Status(s.code(), absl::StrCat(prefix, ": ", s.message()));
-}
 
 constexpr char kSelectNode[] =
     "SELECT node_id, frame_id, x_m, y_m, phi_rad, c_xx, c_xy, c_xphi, c_yy, c_yphi, c_phiphi, "
@@ -160,42 +63,9 @@ absl::Status ReadScanRow(const Statement& row, int kind_column, int data_column,
 
 absl::StatusOr<std::unique_ptr<MapStore>> MapStore::Open(const std::string& path,
                                                          const MapStoreOptions& options) {
-  PANOLOC_ASSIGN_OR_RETURN(std::unique_ptr<Database> db, Database::Open(path, options.database));
-  std::unique_ptr<MapStore> store(new MapStore(std::move(db)));
-  PANOLOC_RETURN_IF_ERROR(store->Migrate());
-  return store;
-}
-
-absl::Status MapStore::Migrate() {
-  PANOLOC_ASSIGN_OR_RETURN(int64_t app_id, db_->QueryInt64("PRAGMA application_id"));
-  PANOLOC_ASSIGN_OR_RETURN(int64_t version, db_->QueryInt64("PRAGMA user_version"));
-  if (app_id != 0 && app_id != kApplicationId) {
-    return absl::FailedPreconditionError(
-        absl::StrCat(db_->path(), " is not a panoloc map store (application_id ", app_id, ")"));
-  }
-  if (version > kSchemaVersion) {
-    return absl::FailedPreconditionError(absl::StrCat(db_->path(), " has schema version ", version,
-                                                      ", newer than this build (", kSchemaVersion,
-                                                      ")"));
-  }
-  for (const Migration& m : kMigrations) {
-    if (m.to_version <= version) continue;
-    PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
-    // Another process may have migrated between our read and our write lock.
-    PANOLOC_ASSIGN_OR_RETURN(int64_t current, db_->QueryInt64("PRAGMA user_version"));
-    if (current >= m.to_version) {
-      version = current;
-      continue;  // txn rolls back (nothing written)
-    }
-    PANOLOC_RETURN_IF_ERROR(
-        Annotate(db_->Execute(m.sql), absl::StrCat("migration to version ", m.to_version)));
-    PANOLOC_RETURN_IF_ERROR(
-        db_->Execute(absl::StrCat("PRAGMA user_version = ", m.to_version,
-                                  "; PRAGMA application_id = ", kApplicationId, ";")));
-    PANOLOC_RETURN_IF_ERROR(txn.Commit());
-    version = m.to_version;
-  }
-  return absl::OkStatus();
+  PANOLOC_ASSIGN_OR_RETURN(std::unique_ptr<Database> db,
+                           OpenStoreDatabase(path, options.database));
+  return std::unique_ptr<MapStore>(new MapStore(std::move(db)));
 }
 
 absl::Status MapStore::RequireMap(MapId map) {

@@ -9,6 +9,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/graph_map.h"
+#include "storage/schema.h"
 #include "storage/sqlite.h"
 
 namespace panoloc::storage {
@@ -16,7 +17,8 @@ namespace panoloc::storage {
 // Persistent graph maps (section 6.4.1) in one SQLite file: named maps, their coordinate
 // systems (frames), nodes with their scans, and edges with their attributes.
 //
-// Schema (PRAGMA user_version 1; PRAGMA application_id 0x504C4F43 "PLOC"):
+// Schema (since PRAGMA user_version 1; PRAGMA application_id 0x504C4F43 "PLOC"; the file also
+// holds the batch jobs of job_store.h, see schema.h):
 //   maps(map_id PK, name UNIQUE, created_unix_s)
 //   frames(map_id -> maps, frame_id, label; PK (map_id, frame_id))
 //   nodes(map_id, node_id, frame_id -> frames, x_m, y_m, phi_rad,
@@ -75,7 +77,7 @@ struct MapUpdate {
 
 class MapStore {
  public:
-  static constexpr int kSchemaVersion = 1;
+  static constexpr int kSchemaVersion = kStoreSchemaVersion;
 
   // Opens (creating if allowed) the file and migrates it to kSchemaVersion.
   static absl::StatusOr<std::unique_ptr<MapStore>> Open(const std::string& path,
@@ -115,7 +117,6 @@ class MapStore {
 
  private:
   explicit MapStore(std::unique_ptr<Database> db) : db_(std::move(db)) {}
-  absl::Status Migrate();
   absl::Status RequireMap(MapId map);
   absl::Status WriteFrame(MapId map, const core::Frame& frame);
   absl::Status WriteNode(MapId map, const core::Node& node);

@@ -50,6 +50,7 @@ panoloc_add_test(real_log_test
 
 panoloc_add_test(storage_test
   SOURCES
+    storage/job_store_test.cc
     storage/map_store_crash_test.cc
     storage/map_store_test.cc
     storage/scan_codec_test.cc

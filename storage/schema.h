@@ -1,0 +1,27 @@
+#ifndef PANOLOC_STORAGE_SCHEMA_H_
+#define PANOLOC_STORAGE_SCHEMA_H_
+
+#include <memory>
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "storage/sqlite.h"
+
+namespace panoloc::storage {
+
+// The schema of a panoloc database file, shared by MapStore and JobStore (one file holds both).
+// Version 1: the maps (see map_store.h). Version 2 adds the batch jobs (see job_store.h).
+inline constexpr int kStoreSchemaVersion = 2;
+// PRAGMA application_id of a panoloc file: "PLOC".
+inline constexpr int64_t kStoreApplicationId = 0x504C4F43;
+
+// Opens (creating if allowed) a panoloc database and migrates it to kStoreSchemaVersion: ordered
+// migrations keyed on PRAGMA user_version, each in its own transaction, safe when several
+// processes open the same file at once. FailedPrecondition for a file of another application or
+// one newer than this build.
+absl::StatusOr<std::unique_ptr<Database>> OpenStoreDatabase(const std::string& path,
+                                                            const DatabaseOptions& options = {});
+
+}  // namespace panoloc::storage
+
+#endif  // PANOLOC_STORAGE_SCHEMA_H_
