@@ -8,3 +8,8 @@ panoloc_set_warnings(extraction_bench)
 add_executable(matcher_bench matcher_bench.cc)
 target_link_libraries(matcher_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
 panoloc_set_warnings(matcher_bench)
+
+add_executable(engine_bench engine_bench.cc)
+target_link_libraries(engine_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
+target_compile_definitions(engine_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+panoloc_set_warnings(engine_bench)

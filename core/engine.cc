@@ -4,6 +4,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <limits>
 #include <span>
 #include <utility>
@@ -60,17 +61,23 @@ double MaxTranslationSigma(const Eigen::Matrix3d& covariance) {
 // delta times the cosine of its incidence; a warp kappa of the angles, growing linearly from
 // -kappa / 2 at the first sample to kappa / 2 at the last, moves it tangentially by
 // r (u - 1/2) kappa, u the position of its mean in the turn.
-Eigen::Matrix3d ScanNoise(const EngineOptions& o, const SegmentScan& test, const SegmentScan& ref,
-                          std::span<const SegmentPair> pairs) {
+struct ScanNoiseSigmas {
+  double angle_offset_steps;
+  double heading_rad;
+  double range_drift_m;
+};
+
+Eigen::Matrix3d ScanNoise(const ScanNoiseSigmas& sigmas, const SegmentScan& test,
+                          const SegmentScan& ref, std::span<const SegmentPair> pairs) {
   Eigen::Matrix3d c = Eigen::Matrix3d::Zero();
   auto step = [](const SegmentScan& s) { return s.sensor.angular_resolution_rad; };
   auto offset_sigma = [&](const SegmentScan& s) {
-    return step(s) > 0.0 ? o.scan_angle_offset_sigma_steps * step(s) : 0.0;
+    return step(s) > 0.0 ? sigmas.angle_offset_steps * step(s) : 0.0;
   };
   for (const SegmentScan* s : {&test, &ref}) {
     // The mean of two independent offsets.
     const double sigma =
-        step(*s) > 0.0 ? offset_sigma(*s) / std::sqrt(2.0) : o.scan_heading_sigma_rad;
+        step(*s) > 0.0 ? offset_sigma(*s) / std::sqrt(2.0) : sigmas.heading_rad;
     c(2, 2) += sigma * sigma;
   }
   Eigen::Matrix2d normal = Eigen::Matrix2d::Zero();
@@ -125,13 +132,27 @@ Eigen::Matrix3d ScanNoise(const EngineOptions& o, const SegmentScan& test, const
   auto variances = [&](const SegmentScan& s) {
     const double kappa = offset_sigma(s) * std::sqrt(2.0);  // difference of two offsets
     Eigen::Matrix2d v = Eigen::Matrix2d::Zero();
-    v(0, 0) = o.scan_range_drift_sigma_m * o.scan_range_drift_sigma_m;
+    v(0, 0) = sigmas.range_drift_m * sigmas.range_drift_m;
     v(1, 1) = kappa * kappa;
     return v;
   };
   c.topLeftCorner<2, 2>() = drift_test * variances(test) * drift_test.transpose() +
                             drift_ref * variances(ref) * drift_ref.transpose();
   return c;
+}
+
+Eigen::Matrix3d ScanNoise(const EngineOptions& o, const SegmentScan& test, const SegmentScan& ref,
+                          std::span<const SegmentPair> pairs) {
+  return ScanNoise({o.scan_angle_offset_sigma_steps, o.scan_heading_sigma_rad,
+                    o.scan_range_drift_sigma_m},
+                   test, ref, pairs);
+}
+
+Eigen::Matrix3d ScanNoise(const RelocalizationOptions& o, const SegmentScan& test,
+                          const SegmentScan& ref, std::span<const SegmentPair> pairs) {
+  return ScanNoise({o.scan_angle_offset_sigma_steps, o.scan_heading_sigma_rad,
+                    o.scan_range_drift_sigma_m},
+                   test, ref, pairs);
 }
 
 // The direction the segments of a match constrain least: the eigenvector of the smallest
@@ -201,6 +222,20 @@ bool Distinct(const PoseHypothesis& a, const PoseHypothesis& b, const MatcherOpt
 
 }  // namespace
 
+EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode) {
+  EngineOptions options;
+  options.mode = mode;
+  if (sensor.IsPanoramic()) return options;
+  options.min_similarity = 0.2;
+  options.recognition_similarity = 0.3;
+  options.new_node_similarity = 0.4;
+  options.matcher.localization.min_pairs = 3;
+  options.motion_gate_chi2 = 11.344866730144373;  // 99 % of chi^2(3)
+  options.motion_sigma_m = 0.4;
+  options.motion_sigma_rad = 10.0 * std::numbers::pi / 180.0;
+  return options;
+}
+
 absl::Status Validate(const EngineOptions& o) {
   if (absl::Status s = Validate(o.matcher); !s.ok()) return s;
   if (o.max_references < 1) return absl::InvalidArgumentError("max_references must be >= 1");
@@ -225,6 +260,9 @@ absl::Status Validate(const EngineOptions& o) {
   }
   if (o.min_segments_for_node < 2) {
     return absl::InvalidArgumentError("min_segments_for_node must be >= 2");
+  }
+  if (!(o.motion_gate_chi2 >= 0.0) || !std::isfinite(o.motion_gate_chi2)) {
+    return absl::InvalidArgumentError("motion_gate_chi2 must be finite and >= 0");
   }
   if (o.num_alternatives < 0) return absl::InvalidArgumentError("num_alternatives must be >= 0");
   if (!(o.scan_angle_offset_sigma_steps >= 0.0) ||
@@ -263,6 +301,12 @@ absl::Status Validate(const RelocalizationOptions& o) {
   }
   if (!(o.ambiguity_ratio > 0.0 && o.ambiguity_ratio <= 1.0)) {
     return absl::InvalidArgumentError("ambiguity_ratio must be in (0, 1]");
+  }
+  if (!(o.scan_angle_offset_sigma_steps >= 0.0) ||
+      !std::isfinite(o.scan_angle_offset_sigma_steps) || !(o.scan_heading_sigma_rad >= 0.0) ||
+      !(o.scan_range_drift_sigma_m >= 0.0) || !std::isfinite(o.scan_heading_sigma_rad) ||
+      !std::isfinite(o.scan_range_drift_sigma_m)) {
+    return absl::InvalidArgumentError("scan sigmas must be finite and >= 0");
   }
   return absl::OkStatus();
 }
@@ -447,12 +491,27 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   std::vector<PoseHypothesis> candidates;
   std::vector<const MatchHypothesis*> sources;
   std::vector<bool> ambiguous;
+  // The plausibility gate (5.1.2): the last pose moved by an unknown motion, or the odometry's
+  // prediction.
+  std::optional<PoseWithCovariance> gate;
+  if (have_pose_ && options_.motion_gate_chi2 > 0.0) {
+    gate = pose_;
+    gate->covariance += Eigen::Vector3d(options_.motion_sigma_m * options_.motion_sigma_m,
+                                        options_.motion_sigma_m * options_.motion_sigma_m,
+                                        options_.motion_sigma_rad * options_.motion_sigma_rad)
+                            .asDiagonal();
+    if (predicted.has_value()) gate = predicted;
+  }
   for (const RankedMatch& r : ranked) {
     const Node& node = *map_.FindNode(refs[r.ref_index]);
     for (const MatchHypothesis& h : r.result.hypotheses) {
       PoseHypothesis p =
           MakeHypothesis(node, scan, h, ScanNoise(options_, scan, node.scan, h.pairs));
       if (p.status == LocalizationStatus::kFailed || p.similarity < options_.min_similarity) {
+        continue;
+      }
+      if (gate.has_value() && (p.frame != frame_ || MahalanobisSquared(p.pose, *gate) >
+                                                         options_.motion_gate_chi2)) {
         continue;
       }
       candidates.push_back(p);
@@ -637,7 +696,10 @@ RelocalizationResult Relocalize(const SegmentScan& scan, const GraphMap& map,
   for (const RankedMatch& r : MatchAgainstReferences(scan, refs, options.matcher)) {
     const Node& node = *map.FindNode(ids[r.ref_index]);
     for (const MatchHypothesis& h : r.result.hypotheses) {
-      PoseHypothesis p = MakeHypothesis(node, scan, h, Eigen::Matrix3d::Zero());
+      // The same per-scan sensor terms as Engine::Process, so that a relocalized pose is as
+      // honest as a tracked one (6.28)-(6.30).
+      PoseHypothesis p =
+          MakeHypothesis(node, scan, h, ScanNoise(options, scan, node.scan, h.pairs));
       if (p.status == LocalizationStatus::kFailed || p.similarity < options.min_similarity) {
         continue;
       }

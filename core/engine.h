@@ -93,6 +93,15 @@ struct EngineOptions {
   // radians (> 0).
   double motion_sigma_m = 1.0;
   double motion_sigma_rad = 0.5235987755982988;  // 30 degrees
+  // Plausibility gate (5.1.2) on the squared Mahalanobis distance of a hypothesis from the last
+  // pose under the covariance of motion_sigma_m / motion_sigma_rad above (or from the odometry's
+  // prediction): while an estimate is at hand, hypotheses beyond it are dropped as implausible
+  // jumps; when none is left the scan counts as unrecognized. >= 0; 0 turns the gate off (the
+  // default: the panoramic PLRF scans of chapter 7 are not aliased). For scanners with a narrow
+  // field of view in rectilinear buildings, where a 90 degree twin can outscore the truth, e.g.
+  // 11.34 (the 99 % quantile of chi^2 with 3 degrees of freedom) with motion sigmas that bound
+  // the motion between scans.
+  double motion_gate_chi2 = 0.0;
   // Odometry as an optional prior (5.1.2). Off by default: the laser is the only input, as in
   // chapter 7. When on, the odometry pose given to Process predicts the current pose from the
   // last one; the prediction chooses the references and resolves ambiguities among near-equal
@@ -112,6 +121,15 @@ struct EngineOptions {
 };
 
 absl::Status Validate(const EngineOptions& options);
+
+// The engine parameters for a sensor, in `mode`. A panoramic scanner (the PLRF of chapter 7) gets
+// the defaults above. A scanner with a limited field of view (the 180 degree SICK of the Radish
+// logs) sees fewer and shorter walls of a scene, so correct matches reach normalised similarities
+// of only 0.2 to 0.5: the recognition thresholds are lowered (0.2 / 0.3 / 0.4), a hypothesis
+// needs at least 3 segment pairs, and the motion gate (99 % of chi^2(3), 0.4 m and 10 degrees
+// between scans) drops the rectilinear twins a narrow view cannot tell apart. Measured on the
+// Radish logs (tests/core/engine_real_logs_test.cc).
+EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode);
 
 // One candidate pose of the current scan.
 struct PoseHypothesis {
@@ -194,6 +212,12 @@ struct RelocalizationOptions {
   // or farther than the matcher's distinct thresholds) scores at least this fraction of the
   // best Q, in (0, 1].
   double ambiguity_ratio = 0.9;
+  // The errors common to all points of a scan, added to each hypothesis's covariance for both
+  // the scan and the node's reference scan, exactly as Engine::Process does; same meaning, units
+  // and defaults as the EngineOptions fields of the same names.
+  double scan_angle_offset_sigma_steps = 0.28867513459481287;  // 1 / sqrt(12)
+  double scan_heading_sigma_rad = 5.235987755982989e-4;        // 0.03 degrees
+  double scan_range_drift_sigma_m = 0.0005;
 };
 
 absl::Status Validate(const RelocalizationOptions& options);

@@ -45,6 +45,7 @@ panoloc_add_test(matcher_test
 panoloc_add_test(real_log_test
   SOURCES
     core/segment_extractor_real_logs_test.cc
+    core/engine_real_logs_test.cc
   LIBS panoloc::core panoloc::hw
 )
 

@@ -165,6 +165,9 @@ std::string PoseString(const Pose2& p) {
 struct Jitter {
   double s_x = 0, s_y = 0, s_phi = 0;  // standard deviation of the error
   double mean_nees = 0;                // mean of e^T C^-1 e over scans 1..N-1
+  // The per-scan part: mean of (e - mean e)^T (C / 2)^-1 (e - mean e) over the same scans, times
+  // n / (n - 1) (see SharedReferenceNeesBand).
+  double centered_nees = 0;
   int n = 0;
   Eigen::Matrix3d last_covariance = Eigen::Matrix3d::Zero();
 };
@@ -190,13 +193,24 @@ Jitter Analyse(const std::vector<Step>& steps, const EngineRun& run) {
   j.s_y = std::sqrt(std::max(0.0, var.y()));
   j.s_phi = std::sqrt(std::max(0.0, var.z()));
   j.mean_nees = nees / j.n;
+  if (j.n > 1) {
+    double centered = 0.0;
+    for (size_t k = 1; k < run.estimates.size(); ++k) {
+      const PoseEstimate& e = run.estimates[k];
+      const Eigen::Vector3d d = Error(e.pose, steps[k].truth) - mean;
+      const Eigen::Matrix3d half = 0.25 * (e.covariance + e.covariance.transpose());
+      centered += d.dot(half.ldlt().solve(d));
+    }
+    j.centered_nees = centered / (j.n - 1);
+  }
   j.last_covariance = run.estimates.back().covariance;
   return j;
 }
 
 void PrintJitter(const char* label, const Jitter& j) {
-  std::printf("  %s jitter (std of the error over %d scans): %.4f m, %.4f m, %.3f deg; NEES %.2f\n",
-              label, j.n, j.s_x, j.s_y, j.s_phi / kDeg, j.mean_nees);
+  std::printf("  %s jitter (std of the error over %d scans): %.4f m, %.4f m, %.3f deg; NEES %.2f, "
+              "per-scan NEES %.2f\n",
+              label, j.n, j.s_x, j.s_y, j.s_phi / kDeg, j.mean_nees, j.centered_nees);
   PrintCovariance(label, j.last_covariance);
 }
 
@@ -225,12 +239,29 @@ TEST_P(StandingTest, BestMatchJitterIsSmallAndItsCovarianceConsistent) {
   EXPECT_LT(jb.s_y, kJitterSigmaM);
   EXPECT_LT(jb.s_phi, kJitterSigmaRad);
   // The 95% band of the mean NEES. BEST_MATCH localizes (nearly) every scan against the first
-  // one, whose own error is common to all: the band of that structure, not the chi^2(3n) / n of
-  // independent errors (printed for comparison).
+  // one: e_k = n_k - n_0, and the reported C_k (6.18 with the sensor terms of ScanNoise, both
+  // symmetric in the two scans) is S_k + S_0 = 2 S for scans of the same scene. The error n_0 of
+  // the first scan is common to all e_k, so the mean NEES is not chi^2(3n) / n (printed for
+  // comparison): whitened it is (1/n) sum |z_k - z_0|^2 / 2, mean 3, and its spread is dominated
+  // by the single draw |z_0|^2 / 2 (variance 1.5), hence the wide band of
+  // SharedReferenceNeesBand, which is exact for this structure. Its weakness: a covariance off
+  // by a factor of about 2 still passes. Hence also the per-scan part, printed: the errors about
+  // their mean, e_k - mean(e) = n_k - mean(n), under C_k / 2, times n / (n - 1), whose band is
+  // chi^2(3 (n - 1)) / (n - 1) independent of n_0. Measured (Release): lab NEES 4.77 with
+  // per-scan 3.92, hall 3.49 with per-scan 5.56, against the per-scan band [2.27, 3.83]: the
+  // high total of the lab is mostly its common part (the first scan's error, 1.2 to 1.8 sigma of
+  // S on each axis, and the laser drift of 3.2.2, which grows from 0 at the first scan and is
+  // common to all later ones), but the per-scan jitter along x exceeds its reported share in both
+  // scenes (variance ratio about 2), i.e. C is somewhat too small along x; not asserted here
+  // until its cause (segment extraction jitter beyond the independent point noise of 6.18?) is
+  // found, see the closing note of issue 5.
   const auto [lo, hi] = SharedReferenceNeesBand(jb.n);
-  std::printf("  BEST_MATCH NEES %.2f, 95%% band [%.2f, %.2f] (independent errors: [%.2f, %.2f])\n",
+  std::printf("  BEST_MATCH NEES %.2f, 95%% band [%.2f, %.2f] (independent errors: [%.2f, %.2f]); "
+              "per-scan NEES %.2f, band [%.2f, %.2f]\n",
               jb.mean_nees, lo, hi, ChiSquareQuantile(3.0 * jb.n, -1.959964) / jb.n,
-              ChiSquareQuantile(3.0 * jb.n, 1.959964) / jb.n);
+              ChiSquareQuantile(3.0 * jb.n, 1.959964) / jb.n, jb.centered_nees,
+              ChiSquareQuantile(3.0 * (jb.n - 1), -1.959964) / (jb.n - 1),
+              ChiSquareQuantile(3.0 * (jb.n - 1), 1.959964) / (jb.n - 1));
   EXPECT_GE(jb.mean_nees, lo);
   EXPECT_LE(jb.mean_nees, hi);
   // Chaining accumulates: its reported uncertainty at the end is far larger (7.1 vs 7.3).
