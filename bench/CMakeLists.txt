@@ -9,6 +9,12 @@ add_executable(matcher_bench matcher_bench.cc)
 target_link_libraries(matcher_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
 panoloc_set_warnings(matcher_bench)
 
+# Arrival-to-delivery latency of poses over a real loopback server (8 benchmarks, about 45 s).
+add_executable(service_bench service_bench.cc)
+target_link_libraries(service_bench PRIVATE panoloc::server panoloc::client panoloc::hw
+  benchmark::benchmark)
+panoloc_set_warnings(service_bench)
+
 add_executable(engine_bench engine_bench.cc)
 target_link_libraries(engine_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
 target_compile_definitions(engine_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

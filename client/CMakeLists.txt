@@ -3,6 +3,7 @@ find_package(gRPC CONFIG REQUIRED)
 
 add_library(panoloc_client
   client.cc
+  map_svg.cc
   output.cc
 )
 add_library(panoloc::client ALIAS panoloc_client)

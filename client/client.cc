@@ -84,7 +84,8 @@ Client::Client(std::shared_ptr<grpc::Channel> channel, const ClientOptions& opti
       channel_(std::move(channel)),
       localization_(v1::LocalizationService::NewStub(channel_)),
       maps_(v1::MapService::NewStub(channel_)),
-      scanner_(v1::ScannerService::NewStub(channel_)) {}
+      scanner_(v1::ScannerService::NewStub(channel_)),
+      batch_(v1::BatchService::NewStub(channel_)) {}
 
 void Client::Prepare(grpc::ClientContext& context, absl::Duration d) const {
   context.set_deadline(DeadlineIn(d));
@@ -199,8 +200,6 @@ absl::StatusOr<v1::ScannerInfo> Client::Configure(const v1::ConfigureRequest& re
   return response;
 }
 
-#undef PANOLOC_UNARY
-
 absl::StatusOr<ExportedMap> Client::ExportMap(const std::string& name) {
   grpc::ClientContext context;
   Prepare(context);
@@ -254,5 +253,81 @@ absl::Status Client::StreamScans(const v1::StreamScansRequest& request, absl::Du
       scanner_->StreamScans(&context, request);
   return DrainStream(context, *reader, on_scan);
 }
+
+absl::StatusOr<v1::Job> Client::SubmitLog(
+    const v1::JobHeader& header, const std::string& log_bytes, absl::Duration duration,
+    const std::function<void(size_t sent, size_t total)>& on_progress) {
+  grpc::ClientContext context;
+  Prepare(context, duration);
+  v1::Job response;
+  std::unique_ptr<grpc::ClientWriter<v1::SubmitJobRequest>> writer =
+      batch_->SubmitJob(&context, &response);
+  v1::SubmitJobRequest request;
+  *request.mutable_header() = header;
+  bool open = writer->Write(request);
+  for (size_t offset = 0; open && offset < log_bytes.size();) {
+    const size_t n = std::min(kChunkBytes, log_bytes.size() - offset);
+    request.set_carmen_log_chunk(log_bytes.substr(offset, n));
+    offset += n;
+    open = writer->Write(request);  // false: the server finished early; Finish says why
+    if (on_progress) on_progress(offset, log_bytes.size());
+  }
+  writer->WritesDone();
+  if (grpc::Status status = writer->Finish(); !status.ok()) return FromGrpcStatus(status);
+  return response;
+}
+
+absl::StatusOr<v1::Job> Client::SubmitScans(const v1::JobHeader& header,
+                                            const std::vector<v1::Scan>& scans,
+                                            absl::Duration duration) {
+  grpc::ClientContext context;
+  Prepare(context, duration);
+  v1::Job response;
+  std::unique_ptr<grpc::ClientWriter<v1::SubmitJobRequest>> writer =
+      batch_->SubmitJob(&context, &response);
+  v1::SubmitJobRequest request;
+  *request.mutable_header() = header;
+  bool open = writer->Write(request);
+  for (size_t i = 0; open && i < scans.size(); ++i) {
+    *request.mutable_scan() = scans[i];
+    open = writer->Write(request);
+  }
+  writer->WritesDone();
+  if (grpc::Status status = writer->Finish(); !status.ok()) return FromGrpcStatus(status);
+  return response;
+}
+
+absl::StatusOr<v1::Job> Client::GetJob(int64_t id) {
+  v1::GetJobRequest request;
+  request.set_id(id);
+  PANOLOC_UNARY(batch_, GetJob, request, v1::Job);
+  return response;
+}
+
+absl::StatusOr<std::vector<v1::Job>> Client::ListJobs() {
+  PANOLOC_UNARY(batch_, ListJobs, v1::ListJobsRequest(), v1::ListJobsResponse);
+  return std::vector<v1::Job>(response.jobs().begin(), response.jobs().end());
+}
+
+absl::StatusOr<v1::Job> Client::CancelJob(int64_t id) {
+  v1::CancelJobRequest request;
+  request.set_id(id);
+  PANOLOC_UNARY(batch_, CancelJob, request, v1::Job);
+  return response;
+}
+
+absl::Status Client::StreamResults(int64_t id, int64_t from_sequence, absl::Duration duration,
+                                   const std::function<bool(const v1::PoseUpdate&)>& on_pose) {
+  grpc::ClientContext context;
+  Prepare(context, duration);
+  v1::StreamResultsRequest request;
+  request.set_id(id);
+  request.set_from_sequence(from_sequence);
+  std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader =
+      batch_->StreamResults(&context, request);
+  return DrainStream(context, *reader, on_pose);
+}
+
+#undef PANOLOC_UNARY
 
 }  // namespace panoloc::client

@@ -12,6 +12,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "panoloc/v1/batch.grpc.pb.h"
 #include "panoloc/v1/localization.grpc.pb.h"
 #include "panoloc/v1/map.grpc.pb.h"
 #include "panoloc/v1/scanner.grpc.pb.h"
@@ -88,6 +89,26 @@ class Client {
                            absl::Duration duration,
                            const std::function<bool(const panoloc::v1::ScanUpdate&)>& on_scan);
 
+  // --- BatchService ---
+  // Uploads the bytes of a CARMEN log (plain or gzip) in chunks as a new job; `on_progress` (may
+  // be empty) gets the bytes sent so far. The upload has `duration` as its deadline.
+  absl::StatusOr<panoloc::v1::Job> SubmitLog(
+      const panoloc::v1::JobHeader& header, const std::string& log_bytes, absl::Duration duration,
+      const std::function<void(size_t sent, size_t total)>& on_progress = {});
+  // Uploads scans as a new job.
+  absl::StatusOr<panoloc::v1::Job> SubmitScans(const panoloc::v1::JobHeader& header,
+                                               const std::vector<panoloc::v1::Scan>& scans,
+                                               absl::Duration duration);
+  absl::StatusOr<panoloc::v1::Job> GetJob(int64_t id);
+  absl::StatusOr<std::vector<panoloc::v1::Job>> ListJobs();
+  absl::StatusOr<panoloc::v1::Job> CancelJob(int64_t id);
+  // The job's results in scan order from `from_sequence`, following a running job, for at most
+  // `duration` or until `on_pose` returns false. OK when the job is done (and all its results
+  // were delivered), when stopped by `on_pose` or by the duration; CANCELLED / ABORTED for a
+  // cancelled / failed job.
+  absl::Status StreamResults(int64_t id, int64_t from_sequence, absl::Duration duration,
+                             const std::function<bool(const panoloc::v1::PoseUpdate&)>& on_pose);
+
  private:
   // Deadline `d` and the token.
   void Prepare(grpc::ClientContext& context, absl::Duration d) const;
@@ -98,6 +119,7 @@ class Client {
   std::unique_ptr<panoloc::v1::LocalizationService::Stub> localization_;
   std::unique_ptr<panoloc::v1::MapService::Stub> maps_;
   std::unique_ptr<panoloc::v1::ScannerService::Stub> scanner_;
+  std::unique_ptr<panoloc::v1::BatchService::Stub> batch_;
 };
 
 }  // namespace panoloc::client

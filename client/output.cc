@@ -40,12 +40,23 @@ std::string JsonLine(const panoloc::v1::PoseUpdate& pose) {
     const double v = i < pose.covariance().values_size() ? pose.covariance().values(i) : 0.0;
     cov.push_back(absl::StrFormat("%.9g", std::isfinite(v) ? v : 0.0));
   }
+  std::string extra;
+  if (pose.has_odometry()) {
+    absl::StrAppendFormat(&extra, ",\"odometry\":[%.6f,%.6f,%.6f]", pose.odometry().x_m(),
+                          pose.odometry().y_m(), pose.odometry().theta_rad());
+  }
+  if (pose.has_truth()) {
+    absl::StrAppendFormat(&extra, ",\"truth\":[%.6f,%.6f,%.6f]", pose.truth().x_m(),
+                          pose.truth().y_m(), pose.truth().theta_rad());
+  }
   return absl::StrFormat(
       "{\"stamp\":%.6f,\"x\":%.6f,\"y\":%.6f,\"theta\":%.6f,\"cov\":[%s],\"status\":\"%s\","
-      "\"frame\":%d,\"node\":%d,\"q\":%.6g,\"seq\":%d,\"epoch\":%d,\"dropped\":%d}",
+      "\"frame\":%d,\"node\":%d,\"q\":%.6g,\"ambiguous\":%s,\"seq\":%d,\"epoch\":%d,"
+      "\"dropped\":%d%s}",
       Stamp(pose), pose.pose().x_m(), pose.pose().y_m(), pose.pose().theta_rad(),
       absl::StrJoin(cov, ","), PoseStatusName(pose.status()), pose.frame(), pose.node(), pose.q(),
-      pose.scan_sequence(), pose.epoch(), pose.dropped_before());
+      pose.ambiguous() ? "true" : "false", pose.scan_sequence(), pose.epoch(),
+      pose.dropped_before(), extra);
 }
 
 std::string PrettyLine(const panoloc::v1::PoseUpdate& pose) {

@@ -6,13 +6,18 @@
 //   panoloc relocalize --map NAME --log LOG [--top N] [--jsonl OUT.jsonl]
 //   panoloc map ls | show NAME | create NAME | delete NAME | nodes NAME [--frame F --radius R
 //               --x X --y Y] | edges NAME [--node N] | route NAME --from A --to B |
-//               export NAME OUT | import NAME IN
+//               export NAME OUT | import NAME IN | render NAME --out FILE.svg [--scans]
+//   panoloc batch submit LOG --mode mapping|chained|best-match|localize-only [--map NAME]
+//                [--use-odometry] [--wait] [--tum OUT.tum] [--jsonl OUT.jsonl]
+//   panoloc batch ls | status ID | results ID [--tum OUT.tum] [--jsonl OUT.jsonl] | cancel ID
 //   panoloc scanner info | configure [--sampling_rate HZ --mirror_rpm RPM --max_range M
 //                                    --laser on|off]
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <memory>
 #include <sstream>
@@ -22,10 +27,12 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "absl/time/time.h"
 #include "client/client.h"
+#include "client/map_svg.h"
 #include "client/output.h"
 #include "hw/carmen_log.h"
 
@@ -56,6 +63,13 @@ ABSL_FLAG(double, sampling_rate, 0.0, "scanner configure: samples per second (0:
 ABSL_FLAG(double, mirror_rpm, 0.0, "scanner configure: mirror speed, rpm (0: unchanged)");
 ABSL_FLAG(double, max_range, 0.0, "scanner configure: maximum range, m (0: unchanged)");
 ABSL_FLAG(std::string, laser, "", "scanner configure: on | off (empty: unchanged)");
+ABSL_FLAG(std::string, mode, "", "batch submit: mapping | chained | best-match | localize-only");
+ABSL_FLAG(bool, use_odometry, false, "batch submit: the log's odometry as a prior (--use-odometry)");
+ABSL_FLAG(bool, wait, false, "batch submit: wait for the job and write its results");
+ABSL_FLAG(double, upload_timeout, 600.0, "batch submit: deadline of the upload, seconds");
+ABSL_FLAG(std::string, out, "", "map render: the SVG file to write");
+ABSL_FLAG(bool, scans, false, "map render: draw the nodes' reference scans");
+ABSL_FLAG(bool, ellipses, true, "map render: draw 1-sigma covariance ellipses of the nodes");
 
 namespace {
 
@@ -232,6 +246,43 @@ void PrintMap(const v1::MapInfo& m) {
               static_cast<long long>(m.num_nodes()), static_cast<long long>(m.num_edges()));
 }
 
+// map render: every node (with its scan for --scans) and edge of the stored map, as SVG.
+int RenderMap(Client& client, const std::string& name) {
+  const std::string out_path = absl::GetFlag(FLAGS_out);
+  if (out_path.empty()) return Usage("map render NAME --out FILE.svg [--scans]");
+  panoloc::client::MapSvgOptions options;
+  options.scans = absl::GetFlag(FLAGS_scans);
+  options.covariance_ellipses = absl::GetFlag(FLAGS_ellipses);
+  panoloc::client::MapSvgInput input;
+  input.map_name = name;
+  v1::ListNodesRequest request;
+  request.set_map_name(name);
+  request.set_frame(-1);
+  absl::StatusOr<std::vector<v1::Node>> nodes = client.ListNodes(request);
+  if (!nodes.ok()) return Fail(nodes.status());
+  input.nodes = *std::move(nodes);
+  if (options.scans) {
+    for (v1::Node& n : input.nodes) {
+      absl::StatusOr<v1::Node> with_scan = client.GetNode(name, n.id(), /*include_scan=*/true);
+      if (!with_scan.ok()) return Fail(with_scan.status());
+      n = *std::move(with_scan);
+      n.clear_raw_scan();  // only the segments are drawn
+    }
+  }
+  absl::StatusOr<std::vector<v1::Edge>> edges = client.ListEdges(name, -1);
+  if (!edges.ok()) return Fail(edges.status());
+  input.edges = *std::move(edges);
+  absl::StatusOr<std::string> svg = panoloc::client::RenderMapSvg(input, options);
+  if (!svg.ok()) return Fail(svg.status());
+  std::ofstream out(out_path, std::ios::binary);
+  out << *svg;
+  out.close();
+  if (!out) return Fail(absl::UnavailableError("cannot write " + out_path));
+  std::printf("rendered %s: %zu nodes, %zu edges -> %s\n", name.c_str(), input.nodes.size(),
+              input.edges.size(), out_path.c_str());
+  return 0;
+}
+
 int Map(Client& client, const std::vector<std::string>& args) {
   if (args.size() < 3) return Usage("map needs a subcommand: ls show create delete nodes ...");
   const std::string& sub = args[2];
@@ -283,6 +334,7 @@ int Map(Client& client, const std::vector<std::string>& args) {
     }
     return 0;
   }
+  if (sub == "render") return RenderMap(client, name);
   if (sub == "export" || sub == "import") {
     if (args.size() < 5) return Usage("map " + sub + " NAME FILE");
     const std::string& file = args[4];
@@ -339,13 +391,158 @@ int Scanner(Client& client, const std::vector<std::string>& args) {
   return 0;
 }
 
+// "[#####.....]  450/910" on stderr, overwritten in place.
+void PrintProgress(const char* what, int64_t done, int64_t total) {
+  constexpr int kWidth = 30;
+  const int filled =
+      total > 0 ? static_cast<int>(kWidth * std::min<int64_t>(done, total) / total) : 0;
+  std::fprintf(stderr, "\r%s [%s%s] %lld/%lld", what, std::string(filled, '#').c_str(),
+               std::string(kWidth - filled, '.').c_str(), static_cast<long long>(done),
+               static_cast<long long>(total));
+  std::fflush(stderr);
+}
+
+std::string JobStateName(v1::JobState state) {
+  switch (state) {
+    case v1::JOB_STATE_QUEUED:
+      return "queued";
+    case v1::JOB_STATE_RUNNING:
+      return "running";
+    case v1::JOB_STATE_DONE:
+      return "done";
+    case v1::JOB_STATE_FAILED:
+      return "failed";
+    case v1::JOB_STATE_CANCELLED:
+      return "cancelled";
+    default:
+      return "unspecified";
+  }
+}
+
+void PrintJob(const v1::Job& job) {
+  std::printf("job %lld: %s, mode %s%s%s, %lld/%lld scans (%lld complete, %lld partial, %lld lost)%s%s\n",
+              static_cast<long long>(job.id()), JobStateName(job.state()).c_str(),
+              v1::Mode_Name(job.header().mode()).c_str(),
+              job.header().map_name().empty() ? "" : ", map ",
+              job.header().map_name().c_str(), static_cast<long long>(job.scans_done()),
+              static_cast<long long>(job.scans_total()), static_cast<long long>(job.complete()),
+              static_cast<long long>(job.partial()), static_cast<long long>(job.lost()),
+              job.error().empty() ? "" : ": ", job.error().c_str());
+}
+
+// Streams a job's results to the --tum / --jsonl files with a progress bar; 0 when the job is
+// done and every result was written.
+int WriteResults(Client& client, const v1::Job& job) {
+  std::ofstream tum, jsonl;
+  if (const std::string p = absl::GetFlag(FLAGS_tum); !p.empty()) {
+    tum.open(p);
+    if (!tum) return Fail(absl::UnavailableError("cannot write " + p));
+  }
+  if (const std::string p = absl::GetFlag(FLAGS_jsonl); !p.empty()) {
+    jsonl.open(p);
+    if (!jsonl) return Fail(absl::UnavailableError("cannot write " + p));
+  }
+  const double duration_s = absl::GetFlag(FLAGS_duration);
+  const bool quiet = absl::GetFlag(FLAGS_quiet) || tum.is_open() || jsonl.is_open();
+  int64_t received = 0;
+  absl::Status status = client.StreamResults(
+      job.id(), 0, duration_s > 0.0 ? absl::Seconds(duration_s) : absl::Hours(24),
+      [&](const v1::PoseUpdate& pose) {
+        if (!quiet) std::printf("%s\n", panoloc::client::PrettyLine(pose).c_str());
+        // TUM has no way to say "lost": only located poses go there.
+        if (tum.is_open() && pose.status() != v1::POSE_STATUS_LOST) {
+          tum << panoloc::client::TumLine(pose) << "\n";
+        }
+        if (jsonl.is_open()) jsonl << panoloc::client::JsonLine(pose) << "\n";
+        ++received;
+        if (quiet && (received % 16 == 0 || received == job.scans_total())) {
+          PrintProgress("matching", received, job.scans_total());
+        }
+        return true;
+      });
+  if (quiet) std::fprintf(stderr, "\n");
+  if (!status.ok()) return Fail(status);
+  absl::StatusOr<v1::Job> final_job = client.GetJob(job.id());
+  if (!final_job.ok()) return Fail(final_job.status());
+  PrintJob(*final_job);
+  if (final_job->state() != v1::JOB_STATE_DONE || received != final_job->scans_total()) {
+    return Fail(absl::DeadlineExceededError(absl::StrFormat(
+        "job %d is %s after %d of %d results", job.id(), JobStateName(final_job->state()),
+        received, final_job->scans_total())));
+  }
+  return 0;
+}
+
+absl::StatusOr<int64_t> ParseJobId(const std::vector<std::string>& args) {
+  int64_t id = 0;
+  if (args.size() < 4 || !absl::SimpleAtoi(args[3], &id) || id <= 0) {
+    return absl::InvalidArgumentError("a job id (a positive number) is required");
+  }
+  return id;
+}
+
+int Batch(Client& client, const std::vector<std::string>& args) {
+  const std::string sub = args.size() >= 3 ? args[2] : "";
+  if (sub == "submit") {
+    if (args.size() < 4) return Usage("batch submit LOG --mode MODE [--map NAME] [--wait]");
+    if (absl::GetFlag(FLAGS_mode).empty()) return Usage("batch submit needs --mode");
+    absl::StatusOr<v1::Mode> mode = ParseMode(absl::GetFlag(FLAGS_mode));
+    if (!mode.ok()) return Fail(mode.status());
+    std::ifstream in(args[3], std::ios::binary);
+    if (!in) return Fail(absl::NotFoundError("cannot read " + args[3]));
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    v1::JobHeader header;
+    header.set_mode(*mode);
+    header.set_map_name(absl::GetFlag(FLAGS_map));
+    header.set_use_odometry(absl::GetFlag(FLAGS_use_odometry));
+    absl::StatusOr<v1::Job> job = client.SubmitLog(
+        header, bytes, absl::Seconds(absl::GetFlag(FLAGS_upload_timeout)),
+        [](size_t sent, size_t total) {
+          PrintProgress("upload  ", static_cast<int64_t>(sent), static_cast<int64_t>(total));
+        });
+    std::fprintf(stderr, "\n");
+    if (!job.ok()) return Fail(job.status());
+    PrintJob(*job);
+    if (!absl::GetFlag(FLAGS_wait)) return 0;
+    return WriteResults(client, *job);
+  }
+  if (sub == "ls") {
+    absl::StatusOr<std::vector<v1::Job>> jobs = client.ListJobs();
+    if (!jobs.ok()) return Fail(jobs.status());
+    for (const v1::Job& job : *jobs) PrintJob(job);
+    return 0;
+  }
+  if (sub == "status" || sub == "results" || sub == "cancel") {
+    absl::StatusOr<int64_t> id = ParseJobId(args);
+    if (!id.ok()) return Usage(std::string(id.status().message()));
+    absl::StatusOr<v1::Job> job =
+        sub == "cancel" ? client.CancelJob(*id) : client.GetJob(*id);
+    if (!job.ok()) return Fail(job.status());
+    if (sub == "results") return WriteResults(client, *job);
+    PrintJob(*job);
+    return 0;
+  }
+  return Usage("batch submit LOG | ls | status ID | results ID | cancel ID");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
-      "panoloc status|poses|mode|relocalize|map|scanner --server HOST:PORT (see the header of "
+      "panoloc status|poses|mode|relocalize|map|batch|scanner --server HOST:PORT (see the header of "
       "client/panoloc_main.cc)");
-  std::vector<char*> positional = absl::ParseCommandLine(argc, argv);
+  // Flags may be spelled with hyphens (--use-odometry) as well as underscores.
+  std::vector<std::string> spelled(argv, argv + argc);
+  for (std::string& arg : spelled) {
+    if (arg.size() > 2 && arg.compare(0, 2, "--") == 0) {
+      const size_t end = std::min(arg.find('='), arg.size());
+      std::replace(arg.begin() + 2, arg.begin() + static_cast<std::ptrdiff_t>(end), '-', '_');
+    }
+  }
+  std::vector<char*> argv_spelled;
+  for (std::string& arg : spelled) argv_spelled.push_back(arg.data());
+  std::vector<char*> positional =
+      absl::ParseCommandLine(static_cast<int>(argv_spelled.size()), argv_spelled.data());
   std::vector<std::string> args(positional.begin(), positional.end());
   if (args.size() < 2) return Usage("a command is required");
   panoloc::client::ClientOptions options;
@@ -369,5 +566,6 @@ int main(int argc, char** argv) {
   if (command == "relocalize") return Relocalize(**client);
   if (command == "map") return Map(**client, args);
   if (command == "scanner") return Scanner(**client, args);
+  if (command == "batch") return Batch(**client, args);
   return Usage("unknown command " + command);
 }

@@ -828,6 +828,57 @@ absl::StatusOr<CarmenLog> ReadCarmenLog(const std::string& path, const CarmenRea
   return log;
 }
 
+absl::StatusOr<std::string> DecompressLogBytes(std::string data, int64_t max_bytes) {
+  const bool gzip = data.size() >= 2 && static_cast<unsigned char>(data[0]) == 0x1f &&
+                    static_cast<unsigned char>(data[1]) == 0x8b;
+  if (!gzip) {
+    if (static_cast<int64_t>(data.size()) > max_bytes) {
+      return absl::ResourceExhaustedError(
+          absl::StrCat("the log is larger than ", max_bytes, " bytes"));
+    }
+    return data;
+  }
+  z_stream z{};
+  // 15 + 16: a gzip wrapper is expected.
+  if (inflateInit2(&z, 15 + 16) != Z_OK) return absl::InternalError("inflateInit2 failed");
+  std::string out;
+  size_t in_offset = 0;
+  absl::Status status;
+  while (true) {
+    const size_t remaining = data.size() - in_offset;
+    z.next_in = reinterpret_cast<Bytef*>(data.data() + in_offset);
+    z.avail_in = static_cast<uInt>(std::min<size_t>(remaining, size_t{1} << 30));
+    const size_t before_in = z.avail_in;
+    const size_t old_size = out.size();
+    out.resize(old_size + kIoChunkBytes);
+    z.next_out = reinterpret_cast<Bytef*>(out.data() + old_size);
+    z.avail_out = static_cast<uInt>(kIoChunkBytes);
+    const int rc = inflate(&z, Z_NO_FLUSH);
+    const bool output_room_left = z.avail_out > 0;
+    out.resize(old_size + (kIoChunkBytes - z.avail_out));
+    in_offset += before_in - z.avail_in;
+    if (static_cast<int64_t>(out.size()) > max_bytes) {
+      status = absl::ResourceExhaustedError(
+          absl::StrCat("the log is larger than ", max_bytes, " bytes once decompressed"));
+      break;
+    }
+    if (rc == Z_STREAM_END) {
+      if (in_offset == data.size()) break;
+      inflateReset(&z);  // another gzip member follows
+      continue;
+    }
+    if (rc == Z_OK && !(output_room_left && in_offset == data.size())) continue;
+    status = rc == Z_OK || rc == Z_BUF_ERROR
+                 ? absl::DataLossError("truncated gzip data")
+                 : absl::DataLossError(absl::StrCat(
+                       "corrupt gzip data: ", z.msg != nullptr ? z.msg : "inflate failed"));
+    break;
+  }
+  inflateEnd(&z);
+  if (!status.ok()) return status;
+  return out;
+}
+
 absl::StatusOr<std::string> FormatCarmenRecord(const CarmenRecord& record) {
   if (const auto* laser = std::get_if<LaserRecord>(&record)) return FormatLaser(*laser);
   if (const auto* odom = std::get_if<OdometryRecord>(&record)) return FormatOdometry(*odom);

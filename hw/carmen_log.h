@@ -214,6 +214,12 @@ absl::StatusOr<CarmenLog> ParseCarmenLog(std::string_view text,
 absl::StatusOr<CarmenLog> ReadCarmenLog(const std::string& path,
                                         const CarmenReadOptions& options = {});
 
+// Log bytes as received over the network: gunzipped when they start with the gzip magic bytes
+// 1f 8b (several concatenated gzip members are read in turn), returned as they are otherwise.
+// DataLoss for a corrupt or truncated gzip stream, ResourceExhausted beyond `max_bytes` once
+// decompressed.
+absl::StatusOr<std::string> DecompressLogBytes(std::string data, int64_t max_bytes);
+
 // Formats one record as a CARMEN line (without the newline). Numbers are written in their
 // shortest form that reads back to the same double, so with the same read options
 // ParseCarmenLog(FormatCarmenLog(log)) gives back every record field for field. FLASER / RLASER

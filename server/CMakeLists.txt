@@ -14,6 +14,8 @@ panoloc_set_warnings(panoloc-sim)
 find_package(gRPC CONFIG REQUIRED)
 add_library(panoloc_server
   auth.cc
+  batch_runner.cc
+  batch_service.cc
   conversions.cc
   core_backend.cc
   executor.cc

@@ -1,5 +1,7 @@
 #include "server/conversions.h"
 
+#include <Eigen/Eigenvalues>
+
 #include <cmath>
 #include <utility>
 #include <vector>
@@ -511,6 +513,59 @@ void ToProto(const ScannerState& state, v1::ScannerInfo* out) {
   c->set_mirror_speed_rpm(state.config.mirror_speed_rpm);
   c->set_max_range_m(state.config.max_range_m);
   c->set_laser_on(state.config.laser_on);
+}
+
+v1::JobState ToProto(storage::JobState state) {
+  switch (state) {
+    case storage::JobState::kQueued:
+      return v1::JOB_STATE_QUEUED;
+    case storage::JobState::kRunning:
+      return v1::JOB_STATE_RUNNING;
+    case storage::JobState::kDone:
+      return v1::JOB_STATE_DONE;
+    case storage::JobState::kFailed:
+      return v1::JOB_STATE_FAILED;
+    case storage::JobState::kCancelled:
+      return v1::JOB_STATE_CANCELLED;
+  }
+  return v1::JOB_STATE_UNSPECIFIED;
+}
+
+void ToProto(const storage::JobInfo& job, v1::Job* out) {
+  out->set_id(job.id);
+  out->set_state(ToProto(job.state));
+  out->mutable_header()->set_mode(ToProto(job.spec.mode));
+  out->mutable_header()->set_map_name(job.spec.map_name);
+  out->mutable_header()->set_use_odometry(job.spec.use_odometry);
+  out->set_scans_total(job.scans_total);
+  out->set_scans_done(job.scans_done);
+  out->set_complete(job.complete);
+  out->set_partial(job.partial);
+  out->set_lost(job.lost);
+  ToProto(job.created_unix_s, out->mutable_created());
+  if (job.finished_unix_s.has_value()) ToProto(*job.finished_unix_s, out->mutable_finished());
+  out->set_cancel_requested(job.cancel_requested);
+  out->set_error(job.error);
+}
+
+void ToProto(const storage::JobResult& result, core::EngineMode mode, v1::PoseUpdate* out) {
+  out->set_scan_sequence(result.seq);
+  ToProto(result.stamp_s, out->mutable_scan_stamp());
+  out->set_status(ToProto(result.status));
+  ToProto(result.pose, out->mutable_pose());
+  ToProto(result.covariance, out->mutable_covariance());
+  if (result.status == core::PoseStatus::kPartial) {
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eigen(
+        result.covariance.topLeftCorner<2, 2>());
+    out->set_well_determined_direction_x(eigen.eigenvectors()(0, 0));
+    out->set_well_determined_direction_y(eigen.eigenvectors()(1, 0));
+    out->set_well_determined_sigma_m(std::sqrt(std::max(0.0, eigen.eigenvalues()(0))));
+  }
+  out->set_frame(result.frame);
+  out->set_node(result.node);
+  out->set_q(result.q);
+  out->set_ambiguous(result.ambiguous);
+  out->set_mode(ToProto(mode));
 }
 
 }  // namespace panoloc::server

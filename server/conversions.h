@@ -11,11 +11,13 @@
 #include "core/graph_map.h"
 #include "core/line_segment.h"
 #include "core/scan.h"
+#include "panoloc/v1/batch.pb.h"
 #include "panoloc/v1/localization.pb.h"
 #include "panoloc/v1/map.pb.h"
 #include "panoloc/v1/scanner.pb.h"
 #include "panoloc/v1/types.pb.h"
 #include "server/backend.h"
+#include "storage/job_store.h"
 #include "storage/map_store.h"
 
 // The one place that converts between the wire types (panoloc.v1) and core, and between
@@ -68,6 +70,12 @@ void ToProto(const core::GraphMap& map, panoloc::v1::MapArchive* out);
 absl::StatusOr<core::GraphMap> MapFromProto(const panoloc::v1::MapArchive& archive);
 
 void ToProto(const ScannerState& state, panoloc::v1::ScannerInfo* out);
+
+panoloc::v1::JobState ToProto(storage::JobState state);
+void ToProto(const storage::JobInfo& job, panoloc::v1::Job* out);
+// One batch result as the pose record of its scan; for PARTIAL the well-determined direction is
+// the minor axis of the translational covariance.
+void ToProto(const storage::JobResult& result, core::EngineMode mode, panoloc::v1::PoseUpdate* out);
 
 }  // namespace panoloc::server
 

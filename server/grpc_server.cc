@@ -76,7 +76,7 @@ absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> MakeCredentials(
 
 }  // namespace
 
-GrpcServer::GrpcServer(const GrpcServerOptions& options, Backend* backend,
+GrpcServer::GrpcServer(const GrpcServerOptions& options, Backend* backend, BatchRunner* batch,
                        std::optional<Authorizer> auth)
     : options_(options),
       backend_(backend),
@@ -84,10 +84,13 @@ GrpcServer::GrpcServer(const GrpcServerOptions& options, Backend* backend,
       executor_(options.num_workers),
       localization_(backend, &executor_, auth_.has_value() ? &*auth_ : nullptr),
       maps_(backend, &executor_, auth_.has_value() ? &*auth_ : nullptr),
-      scanner_(backend, &executor_, auth_.has_value() ? &*auth_ : nullptr) {}
+      scanner_(backend, &executor_, auth_.has_value() ? &*auth_ : nullptr) {
+  if (batch != nullptr) batch_.emplace(batch, &executor_, auth_.has_value() ? &*auth_ : nullptr);
+}
 
 absl::StatusOr<std::unique_ptr<GrpcServer>> GrpcServer::Start(const GrpcServerOptions& options,
-                                                              Backend* backend) {
+                                                              Backend* backend,
+                                                              BatchRunner* batch) {
   const bool tls = !options.tls_cert_file.empty();
   if (absl::Status s =
           ValidateListenAddress(options.listen_address, options.allow_insecure_remote || tls);
@@ -103,7 +106,7 @@ absl::StatusOr<std::unique_ptr<GrpcServer>> GrpcServer::Start(const GrpcServerOp
     if (!read.ok()) return read.status();
     auth = std::move(*read);
   }
-  std::unique_ptr<GrpcServer> server(new GrpcServer(options, backend, std::move(auth)));
+  std::unique_ptr<GrpcServer> server(new GrpcServer(options, backend, batch, std::move(auth)));
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
@@ -111,6 +114,7 @@ absl::StatusOr<std::unique_ptr<GrpcServer>> GrpcServer::Start(const GrpcServerOp
   builder.RegisterService(&server->localization_);
   builder.RegisterService(&server->maps_);
   builder.RegisterService(&server->scanner_);
+  if (server->batch_.has_value()) builder.RegisterService(&*server->batch_);
   server->server_ = builder.BuildAndStart();
   if (server->server_ == nullptr || server->port_ == 0) {
     return absl::UnavailableError(

@@ -12,6 +12,8 @@
 #include "absl/time/time.h"
 #include "server/auth.h"
 #include "server/backend.h"
+#include "server/batch_runner.h"
+#include "server/batch_service.h"
 #include "server/executor.h"
 #include "server/services.h"
 
@@ -41,14 +43,17 @@ bool IsLoopbackHost(const std::string& host);
 // remote). InvalidArgument naming "listen" otherwise.
 absl::Status ValidateListenAddress(const std::string& address, bool allow_insecure_remote);
 
-// The panoloc gRPC server: LocalizationService, MapService, ScannerService, the standard
+// The panoloc gRPC server: LocalizationService, MapService, ScannerService, BatchService, the standard
 // grpc.health.v1 health service and server reflection, on the callback API; optionally TLS
 // (with optional client certificates) and bearer-token authorization. Does not own the
 // backend, which must outlive it.
 class GrpcServer {
  public:
+  // With a `batch` runner the BatchService is served too (else it is UNIMPLEMENTED). Neither
+  // the backend nor the runner is owned; both must outlive the server.
   static absl::StatusOr<std::unique_ptr<GrpcServer>> Start(const GrpcServerOptions& options,
-                                                           Backend* backend);
+                                                           Backend* backend,
+                                                           BatchRunner* batch = nullptr);
   ~GrpcServer();
 
   int port() const { return port_; }
@@ -59,7 +64,8 @@ class GrpcServer {
   void Wait();
 
  private:
-  GrpcServer(const GrpcServerOptions& options, Backend* backend, std::optional<Authorizer> auth);
+  GrpcServer(const GrpcServerOptions& options, Backend* backend, BatchRunner* batch,
+             std::optional<Authorizer> auth);
 
   const GrpcServerOptions options_;
   Backend* const backend_;
@@ -68,6 +74,7 @@ class GrpcServer {
   LocalizationService localization_;
   MapService maps_;
   ScannerService scanner_;
+  std::optional<BatchService> batch_;
   std::unique_ptr<grpc::Server> server_;
   int port_ = 0;
   absl::Mutex mu_;

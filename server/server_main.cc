@@ -15,6 +15,7 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "server/batch_runner.h"
 #include "server/core_backend.h"
 #include "server/grpc_server.h"
 #include "server/setup.h"
@@ -30,6 +31,7 @@ ABSL_FLAG(bool, replay_loop, false, "replay: start over at the end of the log");
 ABSL_FLAG(std::string, mode, "best-match", "chained | best-match | mapping | localize-only");
 ABSL_FLAG(std::string, map, "", "map to localize against (localize-only) or to build (mapping)");
 ABSL_FLAG(int, workers, 4, "worker threads for requests");
+ABSL_FLAG(int, batch_workers, 2, "worker threads for batch jobs (BatchService)");
 ABSL_FLAG(std::string, tls_cert, "", "TLS: server certificate chain (PEM)");
 ABSL_FLAG(std::string, tls_key, "", "TLS: server private key (PEM)");
 ABSL_FLAG(std::string, tls_client_ca, "", "TLS: CA of required client certificates (PEM)");
@@ -77,6 +79,15 @@ int main(int argc, char** argv) {
       server::CoreBackend::Create(options, std::move(*scanner));
   if (!backend.ok()) return Fail(std::string(backend.status().message()));
 
+  server::BatchRunnerOptions batch_options;
+  batch_options.db_path = options.db_path;
+  batch_options.engine = options.engine;
+  batch_options.extractor = options.extractor;
+  batch_options.num_workers = absl::GetFlag(FLAGS_batch_workers);
+  absl::StatusOr<std::unique_ptr<server::BatchRunner>> batch =
+      server::BatchRunner::Create(batch_options);
+  if (!batch.ok()) return Fail(std::string(batch.status().message()));
+
   server::GrpcServerOptions grpc_options;
   grpc_options.listen_address = absl::GetFlag(FLAGS_listen);
   grpc_options.allow_insecure_remote = absl::GetFlag(FLAGS_allow_insecure_remote);
@@ -86,8 +97,9 @@ int main(int argc, char** argv) {
   grpc_options.tls_client_ca_file = absl::GetFlag(FLAGS_tls_client_ca);
   grpc_options.token_file = absl::GetFlag(FLAGS_token_file);
   absl::StatusOr<std::unique_ptr<server::GrpcServer>> grpc_server =
-      server::GrpcServer::Start(grpc_options, backend->get());
+      server::GrpcServer::Start(grpc_options, backend->get(), batch->get());
   if (!grpc_server.ok()) return Fail(std::string(grpc_server.status().message()));
+  (*batch)->Start();
   if (absl::Status s = (*backend)->Start(); !s.ok()) {
     (*grpc_server)->Shutdown();
     return Fail(std::string(s.message()));
@@ -103,8 +115,11 @@ int main(int argc, char** argv) {
   std::fflush(stdout);
   (*grpc_server)->Shutdown();
   (*backend)->Stop();
+  // A running job stays RUNNING in the database and starts again with the next server.
+  (*batch)->Stop();
   grpc_server->reset();
   backend->reset();
+  batch->reset();
   std::printf("panoloc-server: stopped\n");
   return 0;
 }

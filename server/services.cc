@@ -11,38 +11,17 @@
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "server/conversions.h"
+#include "server/service_util.h"
 
 namespace panoloc::server {
 namespace {
 
 namespace v1 = panoloc::v1;
-
-absl::Status Invalid(const std::string& field, const std::string& what) {
-  return absl::InvalidArgumentError(absl::StrCat(field, ": ", what));
-}
-
-// Finishes a unary call at once (a validation failure).
-grpc::ServerUnaryReactor* Reject(grpc::CallbackServerContext* context, const absl::Status& status) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  reactor->Finish(ToGrpcStatus(status));
-  return reactor;
-}
-
-// Runs `work` (which calls the backend and fills the response) on the executor and finishes the
-// call from there, so that the reaction returns at once.
-grpc::ServerUnaryReactor* Defer(grpc::CallbackServerContext* context, Executor* executor,
-                                std::function<absl::Status()> work) {
-  grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  const bool scheduled = executor->Schedule([context, reactor, work = std::move(work)] {
-    if (context->IsCancelled()) {
-      reactor->Finish(ToGrpcStatus(absl::CancelledError("cancelled or deadline exceeded")));
-      return;
-    }
-    reactor->Finish(ToGrpcStatus(work()));
-  });
-  if (!scheduled) reactor->Finish(ToGrpcStatus(absl::UnavailableError("server shutting down")));
-  return reactor;
-}
+using internal::Authorize;
+using internal::Defer;
+using internal::FailedWriter;
+using internal::Invalid;
+using internal::Reject;
 
 // A stream fed by a FanOut: at most one write in flight; the subscription's bounded queue keeps
 // the newest items while a write is outstanding. Finishes OK when the fan-out closes (server
@@ -251,26 +230,6 @@ class ImportReader final : public grpc::ServerReadReactor<v1::MapChunk> {
   uint64_t total_bytes_ = 0;
   std::string data_;
 };
-
-// A writer that only finishes (a stream request that failed validation).
-template <typename Message>
-class FailedWriter final : public grpc::ServerWriteReactor<Message> {
- public:
-  explicit FailedWriter(const absl::Status& status) { this->Finish(ToGrpcStatus(status)); }
-  void OnDone() override { delete this; }
-};
-
-// A reader that only finishes (a client stream refused before reading).
-class FailedReader final : public grpc::ServerReadReactor<v1::MapChunk> {
- public:
-  explicit FailedReader(const absl::Status& status) { Finish(ToGrpcStatus(status)); }
-  void OnDone() override { delete this; }
-};
-
-absl::Status Authorize(const Authorizer* auth, grpc::CallbackServerContext* context,
-                       Access access) {
-  return auth == nullptr ? absl::OkStatus() : auth->Check(*context, access);
-}
 
 bool Finite(double v) { return std::isfinite(v); }
 
@@ -611,7 +570,7 @@ grpc::ServerWriteReactor<v1::MapChunk>* MapService::ExportMap(grpc::CallbackServ
 grpc::ServerReadReactor<v1::MapChunk>* MapService::ImportMap(grpc::CallbackServerContext* context,
                                                              v1::MapInfo* response) {
   if (absl::Status s = Authorize(auth_, context, Access::kWrite); !s.ok()) {
-    return new FailedReader(s);
+    return new internal::FailedReader<v1::MapChunk>(s);
   }
   return new ImportReader(backend_, executor_, response);
 }

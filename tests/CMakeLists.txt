@@ -67,6 +67,7 @@ panoloc_add_test(scenario_test
 # The gRPC service: handler tests against a fake backend and end-to-end tests over loopback.
 panoloc_add_test(server_test
   SOURCES
+    server/batch_end_to_end_test.cc
     server/conversions_test.cc
     server/end_to_end_test.cc
     server/fan_out_test.cc
@@ -74,3 +75,13 @@ panoloc_add_test(server_test
     server/services_test.cc
   LIBS panoloc::server panoloc::client
 )
+
+# The client: the SVG map renderer, and `panoloc map render` against a real loopback server.
+panoloc_add_test(client_test
+  SOURCES
+    client/map_render_end_to_end_test.cc
+    client/map_svg_test.cc
+  LIBS panoloc::client panoloc::server
+)
+target_compile_definitions(client_test PRIVATE PANOLOC_CLI="$<TARGET_FILE:panoloc>")
+add_dependencies(client_test panoloc)

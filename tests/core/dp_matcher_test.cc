@@ -200,6 +200,65 @@ TEST(DpMatcherTest, FastMatcherEqualsExhaustiveWithPriorAndOtherOptions) {
   }
 }
 
+// Adversarial worlds for the fast matcher's bounds (the relaxed supports of its first stage
+// and the exact per-lock bounds): only axis-parallel walls, several collinear pieces per line
+// and parallel lines a few centimetres to decimetres apart, so that many cells are admitted,
+// nearly parallel to the first lock's line, and close to being active.
+std::vector<WorldWall> RectilinearWallsWithCollinearPieces(int count, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  std::vector<double> lines = {-4.0, -1.5, 0.0, 2.5, 4.0};
+  for (double& c : lines) c += 0.3 * unit(rng);
+  std::vector<WorldWall> walls;
+  for (int w = 0; w < count; ++w) {
+    const bool horizontal = unit(rng) < 0.5;
+    double c = lines[static_cast<size_t>(unit(rng) * lines.size()) % lines.size()];
+    if (unit(rng) < 0.3) c += (unit(rng) < 0.5 ? 1.0 : -1.0) * (0.03 + 0.2 * unit(rng));
+    const double a = -5.0 + 7.0 * unit(rng);
+    const double b = a + 0.8 + 2.0 * unit(rng);
+    walls.push_back(horizontal ? WorldWall{{a, c}, {b, c}} : WorldWall{{c, a}, {c, b}});
+  }
+  return walls;
+}
+
+TEST(DpMatcherTest, FastMatcherEqualsExhaustiveOnRectilinearWorldsWithCollinearPieces) {
+  int with_hypotheses = 0;
+  for (uint64_t seed = 3001; seed <= 3100; ++seed) {
+    std::mt19937_64 rng(seed);
+    const std::vector<WorldWall> walls = RectilinearWallsWithCollinearPieces(6 + seed % 5, rng);
+    const Pose2 T_world_ref = RandomPose(rng, 1.0);
+    const Pose2 T_world_test = RandomPose(rng, 2.0);
+    const bool cyclic = seed % 3 != 0;
+    const SegmentScan ref = SampleScan(walls, T_world_ref, 0.9, 0, cyclic, rng);
+    const SegmentScan test = SampleScan(walls, T_world_test, 0.9, 0, cyclic || seed % 2 == 0, rng);
+    MatcherOptions options;
+    options.min_hypothesis_ratio = seed % 2 == 0 ? 0.5 : 0.8;
+    if (seed % 4 == 1) {
+      MatcherPrior prior;
+      prior.T_ref_test = (T_world_ref.inverse() * T_world_test) * Pose2(0.1, 0.1, -0.03);
+      prior.covariance = Eigen::Vector3d(0.5, 0.5, 0.1).asDiagonal();
+      options.prior = prior;
+    }
+    const MatchResult fast = MatchScans(test, ref, options);
+    ExpectSameResult(fast, MatchScansExhaustive(test, ref, options), absl::StrCat("seed ", seed));
+    with_hypotheses += fast.empty() ? 0 : 1;
+  }
+  EXPECT_GT(with_hypotheses, 80);
+}
+
+// A wide angle gate admits pairs whose principal axes differ by more than 45 degrees (the
+// relaxed model leaves those unconstrained), and a large r_th admits blob-like segments whose
+// axes are ill-defined; both paths must stay exact.
+TEST(DpMatcherTest, FastMatcherEqualsExhaustiveWithWideGateAndLargeThreshold) {
+  for (uint64_t seed = 4001; seed <= 4060; ++seed) {
+    const RandomCase c = MakeRandomCase(seed, 8);
+    MatcherOptions options;
+    options.angle_gate_rad = (seed % 2 == 0 ? 60.0 : 30.0) * kDeg;
+    //RTH
+    ExpectSameResult(MatchScans(c.test, c.ref, options),
+                     MatchScansExhaustive(c.test, c.ref, options), absl::StrCat("seed ", seed));
+  }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Rendered rooms: PolygonWorld + RenderScan + ExtractSegments.
 
@@ -315,6 +374,28 @@ TEST(DpMatcherTest, FastMatcherEqualsExhaustiveOnRenderedRoomScans) {
     const SegmentScan test = RenderSegments(room.world, T_world_test, rng);
     ExpectSameResult(MatchScans(test, ref, options), MatchScansExhaustive(test, ref, options),
                      absl::StrCat("rendered trial ", trial, " m=", test.size(), " n=", ref.size()));
+  }
+}
+
+// A square room with four-fold symmetric furniture: four equally good transforms, so the
+// n best and the ambiguity flag depend on locks whose Q differ only by noise.
+TEST(DpMatcherTest, FastMatcherEqualsExhaustiveInASymmetricSquareRoom) {
+  hw::PolygonWorld world;
+  world.AddRectangle(0.0, 0.0, 6.0, 6.0);
+  world.AddRectangle(1.0, 1.0, 1.5, 1.5);
+  world.AddRectangle(4.5, 1.0, 5.0, 1.5);
+  world.AddRectangle(1.0, 4.5, 1.5, 5.0);
+  world.AddRectangle(4.5, 4.5, 5.0, 5.0);
+  std::mt19937_64 rng(77);
+  for (int trial = 0; trial < 3; ++trial) {
+    const SegmentScan ref = RenderSegments(world, Pose2(2.6 + 0.2 * trial, 3.1, 0.4 * trial), rng);
+    const SegmentScan test = RenderSegments(world, Pose2(3.3, 2.4 + 0.3 * trial, -1.0), rng);
+    MatcherOptions options;
+    options.max_hypotheses = 4;
+    const MatchResult fast = MatchScans(test, ref, options);
+    ExpectSameResult(fast, MatchScansExhaustive(test, ref, options),
+                     absl::StrCat("square trial ", trial, " m=", test.size(), " n=", ref.size()));
+    EXPECT_TRUE(fast.ambiguous) << fast.DebugString();
   }
 }
 

@@ -13,18 +13,19 @@
 
 namespace panoloc::server {
 
-// A GrpcServer on 127.0.0.1 with a port picked by the system, and a client connected to it.
+// A GrpcServer on 127.0.0.1 with a port picked by the system (with the BatchService when given
+// a runner), and a client connected to it.
 struct TestServer {
   std::unique_ptr<GrpcServer> server;
   std::shared_ptr<grpc::Channel> channel;
   std::unique_ptr<client::Client> client;
 
   explicit TestServer(Backend* backend, GrpcServerOptions options = {},
-                      client::ClientOptions client_options = {}) {
+                      client::ClientOptions client_options = {}, BatchRunner* batch = nullptr) {
     options.listen_address = "127.0.0.1:0";
     options.num_workers = 2;
     options.shutdown_grace = absl::Seconds(1);
-    absl::StatusOr<std::unique_ptr<GrpcServer>> started = GrpcServer::Start(options, backend);
+    absl::StatusOr<std::unique_ptr<GrpcServer>> started = GrpcServer::Start(options, backend, batch);
     EXPECT_TRUE(started.ok()) << started.status();
     if (!started.ok()) return;
     server = std::move(*started);

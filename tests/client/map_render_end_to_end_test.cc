@@ -1,0 +1,110 @@
+// `panoloc map render` end to end: the real CoreBackend maps the simulated laboratory into a
+// SQLite file behind a loopback gRPC server, then the panoloc binary draws the stored map.
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "server/core_backend.h"
+#include "server/setup.h"
+#include "tests/client/svg_test_util.h"
+#include "tests/server/test_server.h"
+
+namespace panoloc::client {
+namespace {
+
+namespace v1 = panoloc::v1;
+using ::testing::HasSubstr;
+
+constexpr int kPosesToMap = 6;
+
+std::string TempPath(const std::string& suffix) {
+  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  const std::string path = ::testing::TempDir() + "/panoloc_render_" + info->name() + suffix;
+  for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
+  return path;
+}
+
+// Runs the panoloc CLI with `args`; its exit status (-1 when it did not exit normally).
+int RunCli(const std::string& args) {
+  const int status = std::system(absl::StrCat(PANOLOC_CLI, " ", args).c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+std::string ReadAll(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+TEST(MapRenderEndToEndTest, RendersAMapBuiltOverALoopbackServer) {
+  server::ScannerSpecOptions scanner_options;
+  scanner_options.real_time = false;
+  absl::StatusOr<std::unique_ptr<hw::Scanner>> scanner =
+      server::MakeScanner("sim:lab_c_drive", scanner_options);
+  ASSERT_TRUE(scanner.ok()) << scanner.status();
+  server::CoreBackendOptions options;
+  options.db_path = TempPath(".db");
+  options.engine.mode = core::EngineMode::kMapping;
+  options.map_name = "lab";
+  absl::StatusOr<std::unique_ptr<server::CoreBackend>> backend =
+      server::CoreBackend::Create(options, std::move(*scanner));
+  ASSERT_TRUE(backend.ok()) << backend.status();
+  server::TestServer server(backend->get());
+  ASSERT_NE(server.client, nullptr);
+
+  // Map a few scans of the drive, then stop the pipeline so that the stored map is final.
+  int received = 0;
+  std::thread collector([&] {
+    EXPECT_TRUE(server.client
+                    ->StreamPoses(absl::Seconds(60), 64,
+                                  [&](const v1::PoseUpdate&) { return ++received < kPosesToMap; })
+                    .ok());
+  });
+  for (int i = 0; i < 500 && (*backend)->poses().num_subscribers() < 1; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_TRUE((*backend)->Start().ok());
+  collector.join();
+  (*backend)->Stop();
+  ASSERT_EQ(received, kPosesToMap);
+
+  absl::StatusOr<v1::MapInfo> lab = server.client->GetMap("lab");
+  ASSERT_TRUE(lab.ok()) << lab.status();
+  ASSERT_GE(lab->num_nodes(), 1);
+
+  const std::string address = absl::StrCat("127.0.0.1:", server.server->port());
+  const std::string out = TempPath(".svg");
+  ASSERT_EQ(RunCli(absl::StrCat("map render lab --out ", out, " --scans --server ", address)), 0);
+  const std::string svg = ReadAll(out);
+  EXPECT_EQ(XmlProblem(svg), "") << svg;
+  EXPECT_EQ(CountOf(svg, "<circle class=\"node\""), lab->num_nodes());
+  EXPECT_EQ(CountOf(svg, "<g class=\"frame\""), lab->num_frames());
+  EXPECT_EQ(CountOf(svg, "class=\"edge\""), lab->num_edges());
+  EXPECT_GT(CountOf(svg, "class=\"scan-segment\""), 0);
+  EXPECT_THAT(svg, HasSubstr("<title>panoloc map lab</title>"));
+  // Node 0 is the first frame's origin.
+  EXPECT_NE(svg.find("id=\"node-0\""), std::string::npos);
+
+  // Without --scans no segments; an unknown map fails with a non-zero exit status.
+  ASSERT_EQ(RunCli(absl::StrCat("map render lab --out ", out, " --server ", address)), 0);
+  EXPECT_EQ(CountOf(ReadAll(out), "class=\"scan-segment\""), 0);
+  EXPECT_NE(
+      RunCli(absl::StrCat("map render nowhere --out ", out, " --server ", address, " 2>/dev/null")),
+      0);
+  server.server->Shutdown();
+}
+
+}  // namespace
+}  // namespace panoloc::client
