@@ -2,6 +2,7 @@
 //
 //   panoloc status --server 127.0.0.1:50051           exit status 0 when serving
 //   panoloc poses [--count N] [--duration S] [--tum OUT.tum] [--jsonl OUT.jsonl] [--quiet]
+//                 [--compare]
 //   panoloc mode mapping|chained|best-match|localize-only [--map NAME]
 //   panoloc relocalize --map NAME --log LOG [--top N] [--jsonl OUT.jsonl]
 //   panoloc map ls | show NAME | create NAME | delete NAME | nodes NAME [--frame F --radius R
@@ -20,6 +21,7 @@
 #include <iterator>
 #include <map>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -34,6 +36,7 @@
 #include "client/client.h"
 #include "client/map_svg.h"
 #include "client/output.h"
+#include "core/pose2.h"
 #include "hw/carmen_log.h"
 
 ABSL_FLAG(std::string, server, "127.0.0.1:50051", "server address host:port");
@@ -48,6 +51,9 @@ ABSL_FLAG(int, queue, 0, "poses: server-side queue length (0: default)");
 ABSL_FLAG(std::string, tum, "", "poses: write a TUM trajectory here");
 ABSL_FLAG(std::string, jsonl, "", "poses, relocalize: write JSON lines here");
 ABSL_FLAG(bool, quiet, false, "poses: do not print each pose");
+ABSL_FLAG(bool, compare, false,
+          "poses: at the end, compare the poses with the ground truth and the odometry the "
+          "scanner reports (simulator), relative to the first scan");
 ABSL_FLAG(std::string, map, "", "map name (relocalize, mode)");
 ABSL_FLAG(std::string, log, "", "relocalize: CARMEN log whose scans are relocalized");
 ABSL_FLAG(int, top, 5, "relocalize: hypotheses per scan");
@@ -109,6 +115,95 @@ int Status(Client& client) {
   return s->serving() ? 0 : 1;
 }
 
+using panoloc::core::Pose2;
+
+Pose2 FromProto(const v1::Pose2D& p) { return Pose2(p.x_m(), p.y_m(), p.theta_rad()); }
+
+// The poses of a run against the ground truth and the odometry that came with them, both taken
+// relative to the first scan: the engine's coordinate system has its origin at the first scan
+// (the initial node, 6.4.1), so truth_0^-1 truth_k is what pose_k estimates.
+struct TruthComparison {
+  int poses = 0;
+  int complete = 0;
+  int partial = 0;
+  int lost = 0;
+  int64_t first_sequence = -1;
+  int64_t first_frame = -1;
+  std::optional<Pose2> truth0, odometry0;
+  std::optional<v1::PoseUpdate> last;
+  double sum_sq_error_m2 = 0.0;
+  double max_error_m = 0.0;
+  int scored = 0;
+
+  void Add(const v1::PoseUpdate& pose) {
+    ++poses;
+    complete += pose.status() == v1::POSE_STATUS_COMPLETE;
+    partial += pose.status() == v1::POSE_STATUS_PARTIAL;
+    lost += pose.status() == v1::POSE_STATUS_LOST;
+    if (!pose.has_truth()) return;
+    if (!truth0.has_value()) {
+      first_sequence = pose.scan_sequence();
+      first_frame = pose.frame();
+      truth0 = FromProto(pose.truth());
+      if (pose.has_odometry()) odometry0 = FromProto(pose.odometry());
+    }
+    last = pose;
+    if (pose.status() == v1::POSE_STATUS_COMPLETE && pose.frame() == first_frame) {
+      const Pose2 truth = Pose2::Between(*truth0, FromProto(pose.truth()));
+      const double e = (FromProto(pose.pose()).translation() - truth.translation()).norm();
+      sum_sq_error_m2 += e * e;
+      max_error_m = std::max(max_error_m, e);
+      ++scored;
+    }
+  }
+};
+
+int PrintComparison(const TruthComparison& c) {
+  if (!c.last.has_value()) {
+    return Fail(absl::FailedPreconditionError(
+        "compare: the poses carry no ground truth (only simulated scanners report it)"));
+  }
+  constexpr double kDeg = 180.0 / M_PI;
+  const Pose2 truth = Pose2::Between(*c.truth0, FromProto(c.last->truth()));
+  const Pose2 estimate = FromProto(c.last->pose());
+  std::printf("\nfinal pose (scan %lld) relative to scan %lld:\n",
+              static_cast<long long>(c.last->scan_sequence()),
+              static_cast<long long>(c.first_sequence));
+  if (c.first_sequence != 0) {
+    std::printf("  (scan 0 was missed: the coordinate system's origin is not the first pose "
+                "received, so the comparison is off by their difference)\n");
+  }
+  std::printf("                       x [m]      y [m]  theta [deg]    error\n");
+  std::printf("  ground truth    %10.4f %10.4f %12.3f\n", truth.x(), truth.y(),
+              truth.phi() * kDeg);
+  const auto row = [&](const char* name, const Pose2& p) {
+    const double e = (p.translation() - truth.translation()).norm();
+    const double de = panoloc::core::NormalizeAngle(p.phi() - truth.phi());
+    std::printf("  %-14s  %10.4f %10.4f %12.3f    %.1f mm, %.3f deg\n", name, p.x(), p.y(),
+                p.phi() * kDeg, 1000.0 * e, std::abs(de) * kDeg);
+    return e;
+  };
+  const double e_panoloc = row(c.last->status() == v1::POSE_STATUS_LOST
+                                   ? "panoloc (LOST)"
+                                   : (c.last->frame() == c.first_frame ? "panoloc"
+                                                                       : "panoloc (frame!)"),
+                               estimate);
+  if (c.odometry0.has_value() && c.last->has_odometry()) {
+    const double e_odometry =
+        row("odometry", Pose2::Between(*c.odometry0, FromProto(c.last->odometry())));
+    if (e_panoloc > 0.0) {
+      std::printf("  panoloc's final position error is %.0f times smaller than odometry's\n",
+                  e_odometry / e_panoloc);
+    }
+  }
+  std::printf("  %d poses: %d COMPLETE, %d PARTIAL, %d LOST; position error over the %d COMPLETE "
+              "poses in the first frame: RMS %.1f mm, max %.1f mm\n",
+              c.poses, c.complete, c.partial, c.lost, c.scored,
+              c.scored > 0 ? 1000.0 * std::sqrt(c.sum_sq_error_m2 / c.scored) : 0.0,
+              1000.0 * c.max_error_m);
+  return 0;
+}
+
 int Poses(Client& client) {
   std::ofstream tum, jsonl;
   if (const std::string p = absl::GetFlag(FLAGS_tum); !p.empty()) {
@@ -123,17 +218,21 @@ int Poses(Client& client) {
   const double duration_s = absl::GetFlag(FLAGS_duration);
   const bool quiet = absl::GetFlag(FLAGS_quiet);
   int received = 0;
+  TruthComparison comparison;
   absl::Status status = client.StreamPoses(
       duration_s > 0.0 ? absl::Seconds(duration_s) : absl::Hours(24), absl::GetFlag(FLAGS_queue),
       [&](const v1::PoseUpdate& pose) {
         if (!quiet) std::printf("%s\n", panoloc::client::PrettyLine(pose).c_str());
         if (tum.is_open()) tum << panoloc::client::TumLine(pose) << "\n";
         if (jsonl.is_open()) jsonl << panoloc::client::JsonLine(pose) << "\n";
+        comparison.Add(pose);
         ++received;
         return count <= 0 || received < count;
       });
+  std::fflush(stdout);
   if (!status.ok()) return Fail(status);
   std::fprintf(stderr, "panoloc: %d poses\n", received);
+  if (absl::GetFlag(FLAGS_compare)) return PrintComparison(comparison);
   return 0;
 }
 

@@ -104,7 +104,15 @@ void CoreBackend::Run() {
     if (!reading.ok()) {
       if (absl::IsDeadlineExceeded(reading.status())) continue;
       SetError(absl::StrCat("scanner: ", reading.status().message()));
-      // A finished source (OutOfRange) or a device that is down: wait and retry until stopped.
+      if (absl::IsOutOfRange(reading.status())) {
+        // The recording (a simulated drive, a log without looping) has ended: no pose or scan
+        // will follow, so the streams finish after their queued items. Maps, relocalization
+        // and batch jobs keep being served.
+        poses_.Close();
+        scans_.Close();
+        return;
+      }
+      // A device that is down: wait and retry until stopped.
       for (int i = 0; i < 10 && !stop_; ++i) absl::SleepFor(absl::Milliseconds(10));
       continue;
     }

@@ -36,7 +36,8 @@ struct CoreBackendOptions {
 
 // The real Backend: owns the scanner (optional), the pipeline thread (scanner -> segment
 // extraction -> engine -> pose fan-out, and persistence of what MAPPING adds), and the map
-// store. The engine is single-writer: only the pipeline thread feeds it; SetMode replaces it
+// store. When a finite source ends (a simulated drive, a log played without looping) the
+// pipeline stops and the pose and scan streams finish. The engine is single-writer: only the pipeline thread feeds it; SetMode replaces it
 // between two scans. Thread-safe.
 class CoreBackend final : public Backend {
  public:

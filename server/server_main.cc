@@ -15,6 +15,8 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
 #include "server/batch_runner.h"
 #include "server/core_backend.h"
 #include "server/grpc_server.h"
@@ -31,6 +33,9 @@ ABSL_FLAG(bool, replay_loop, false, "replay: start over at the end of the log");
 ABSL_FLAG(std::string, mode, "best-match", "chained | best-match | mapping | localize-only");
 ABSL_FLAG(std::string, map, "", "map to localize against (localize-only) or to build (mapping)");
 ABSL_FLAG(int, workers, 4, "worker threads for requests");
+ABSL_FLAG(double, start_delay, 0.0,
+          "seconds between listening and starting the scanner, so that clients can subscribe "
+          "before the first scan (demos, recordings)");
 ABSL_FLAG(int, batch_workers, 2, "worker threads for batch jobs (BatchService)");
 ABSL_FLAG(std::string, tls_cert, "", "TLS: server certificate chain (PEM)");
 ABSL_FLAG(std::string, tls_key, "", "TLS: server private key (PEM)");
@@ -100,6 +105,12 @@ int main(int argc, char** argv) {
       server::GrpcServer::Start(grpc_options, backend->get(), batch->get());
   if (!grpc_server.ok()) return Fail(std::string(grpc_server.status().message()));
   (*batch)->Start();
+  if (const double delay_s = absl::GetFlag(FLAGS_start_delay); delay_s > 0.0) {
+    std::printf("panoloc-server: listening on port %d, scanner starts in %.1f s\n",
+                (*grpc_server)->port(), delay_s);
+    std::fflush(stdout);
+    absl::SleepFor(absl::Seconds(delay_s));
+  }
   if (absl::Status s = (*backend)->Start(); !s.ok()) {
     (*grpc_server)->Shutdown();
     return Fail(std::string(s.message()));
