@@ -305,6 +305,7 @@ int Relocalize(Client& client) {
       pose.set_frame(best.frame());
       pose.set_node(best.node());
       pose.set_q(best.q());
+      pose.set_ambiguous(r->ambiguous());
       if (!node_stamps.contains(best.node())) {
         absl::StatusOr<v1::Node> node = client.GetNode(map, best.node(), false);
         node_stamps[best.node()] = node.ok() ? Seconds(node->stamp()) : 0.0;
@@ -313,8 +314,8 @@ int Relocalize(Client& client) {
     }
     std::string line = panoloc::client::JsonLine(pose);
     line.pop_back();  // '}'
-    line += absl::StrFormat(",\"node_stamp\":%.6f,\"hypotheses\":%d,\"ambiguous\":%s}", node_stamp,
-                            r->hypotheses_size(), r->ambiguous() ? "true" : "false");
+    line += absl::StrFormat(",\"node_stamp\":%.6f,\"hypotheses\":%d}", node_stamp,
+                            r->hypotheses_size());
     if (jsonl.is_open()) jsonl << line << "\n";
     std::printf("%s\n", line.c_str());
   }
