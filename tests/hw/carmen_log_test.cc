@@ -924,5 +924,61 @@ TEST(CarmenLogTest, LeadingPlusIsAcceptedLikeStrtod) {
   EXPECT_DOUBLE_EQ(std::get<OdometryRecord>(log->records[0]).pose.x(), 1.0);
 }
 
+std::string FileBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string Gzip(const std::string& text) {
+  z_stream z{};
+  EXPECT_EQ(deflateInit2(&z, Z_DEFAULT_COMPRESSION, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY),
+            Z_OK);
+  std::string out(deflateBound(&z, text.size()) + 64, '\0');
+  z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(text.data()));
+  z.avail_in = static_cast<uInt>(text.size());
+  z.next_out = reinterpret_cast<Bytef*>(out.data());
+  z.avail_out = static_cast<uInt>(out.size());
+  EXPECT_EQ(deflate(&z, Z_FINISH), Z_STREAM_END);
+  out.resize(out.size() - z.avail_out);
+  deflateEnd(&z);
+  return out;
+}
+
+TEST(DecompressLogBytesTest, GunzipsWhatReadCarmenLogReads) {
+  const std::string gz = FileBytes(ExcerptPath("intel-excerpt.log.gz"));
+  ASSERT_GT(gz.size(), 2u);
+  absl::StatusOr<std::string> text = DecompressLogBytes(gz, int64_t{1} << 30);
+  ASSERT_TRUE(text.ok()) << text.status();
+  absl::StatusOr<CarmenLog> from_bytes = ParseCarmenLog(*text);
+  absl::StatusOr<CarmenLog> from_file = ReadCarmenLog(ExcerptPath("intel-excerpt.log.gz"));
+  ASSERT_TRUE(from_bytes.ok() && from_file.ok());
+  EXPECT_EQ(*FormatCarmenLog(*from_bytes), *FormatCarmenLog(*from_file));
+}
+
+TEST(DecompressLogBytesTest, PlainTextPassesAndMembersConcatenate) {
+  EXPECT_EQ(*DecompressLogBytes("ODOM 1 2 3 0 0 0 5 h 5\n", 1000), "ODOM 1 2 3 0 0 0 5 h 5\n");
+  const std::string two = Gzip("first\n") + Gzip("second\n");
+  EXPECT_EQ(*DecompressLogBytes(two, 1000), "first\nsecond\n");
+  // Larger than one output chunk.
+  const std::string big(3 << 20, 'x');
+  EXPECT_EQ(*DecompressLogBytes(Gzip(big), int64_t{1} << 30), big);
+}
+
+TEST(DecompressLogBytesTest, TruncatedCorruptAndOversizedInputIsRefused) {
+  const std::string gz = Gzip(std::string(100000, 'a') + "\n");
+  for (size_t cut : {size_t{3}, size_t{10}, gz.size() / 2, gz.size() - 1}) {
+    absl::StatusOr<std::string> r = DecompressLogBytes(gz.substr(0, cut), 1 << 20);
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kDataLoss) << cut;
+  }
+  std::string corrupt = gz;
+  corrupt[gz.size() - 6] ^= 0x55;  // the CRC-32 of the trailer
+  EXPECT_EQ(DecompressLogBytes(corrupt, 1 << 20).status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_EQ(DecompressLogBytes(gz, 1000).status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(DecompressLogBytes(std::string(2000, 'a'), 1000).status().code(),
+            absl::StatusCode::kResourceExhausted);
+}
+
 }  // namespace
 }  // namespace panoloc::hw
