@@ -11,6 +11,7 @@
 #include "absl/strings/str_format.h"
 #include "core/matcher_internal.h"
 #include "core/second_shift.h"
+#include "core/symmetric_eigen2.h"
 
 namespace panoloc::core {
 namespace {
@@ -35,8 +36,8 @@ struct Cell {
   int o = 0, p = 0;    // original indices
   int ro = 0, rp = 0;  // re-sorted coordinates (figure 5.16)
   double lo = -kInf, hi = kInf;
-  // Distance a_o(s) = a0 + s a1 of the moved line; TransformSegment flips the normal when it is
-  // negative, and SegmentSimilarity then compares n_o . v2_p (dot0) with the flipped sign.
+  // Distance a_o(s) = a0 + s a1 of the moved line (its sign is free, see TransformSegment), and
+  // n_o . v2_p (dot0), which SegmentSimilarity requires to be > 0.
   double a0 = 0.0, a1 = 0.0, dot0 = 0.0;
   // (5.15): e(s) = v2* . (m_o(s) - m_p) = e0 + s gamma, b_go = w_p e, b_gp = -w_o e (5.14);
   // po, pp are the principal-axis variances across g and so, sp those along it (5.12); k_o, k_p
@@ -56,7 +57,49 @@ struct PairConstants {
   double k_o = 0.0, k_p = 0.0;  // see Cell
   // Rotation-invariant upper bound of q(o, p) over every transform (see MakePairConstants).
   double q_bound = 1.0;
+  // Rotation-invariant bound on |e| (see Cell) for q > 0 (5.13, 5.15), metres: +inf when it
+  // does not apply, < 0 when q = 0 whatever the transform.
+  double e_max = kInf;
 };
+
+// The relaxed model of an admitted cell: a superset of the shifts s at which q(o, p) > 0, as at
+// most two intervals, and an upper bound of q. It costs no eigen-decomposition (see RelaxCell),
+// so a start pair whose locks all fail the bound built from it is never modelled exactly.
+struct Relaxed {
+  double lo1 = -kInf, hi1 = kInf, lo2 = kInf, hi2 = -kInf;
+  double q_bound = 1.0;
+  bool Contains(double s) const { return (s >= lo1 && s <= hi1) || (s >= lo2 && s <= hi2); }
+  bool Overlaps(double lo, double hi) const {
+    return (lo1 <= hi && hi1 >= lo) || (lo2 <= hi && hi2 >= lo);
+  }
+  bool Dead() const { return !(lo1 <= hi1) && !(lo2 <= hi2); }
+  void Kill() {
+    lo1 = lo2 = kInf;
+    hi1 = hi2 = -kInf;
+  }
+};
+
+// The principal axes of one segment's covariance, computed once per call.
+struct SegmentAxes {
+  double lambda1 = 0.0, lambda2 = 0.0;  // eigenvalues (4.6), lambda2 clamped at 0
+  Eigen::Vector2d minor = Eigen::Vector2d::UnitX();  // unit eigenvector of lambda2 (4.10)
+  // The axes are well defined (lambda2 <= lambda1 / 2, finite): only then is the relaxed model
+  // of RelaxCell used; otherwise the cell is taken as possibly active everywhere.
+  bool line_like = false;
+};
+
+SegmentAxes AxesOf(const LineSegment& seg) {
+  SegmentAxes axes;
+  const SymmetricEigen2 eig = EigenSymmetric2(seg.covariance);
+  axes.lambda1 = eig.lambda1;
+  axes.lambda2 = std::max(eig.lambda2, 0.0);
+  const double norm = eig.v2_unnormalized.norm();
+  axes.line_like = std::isfinite(eig.lambda1) && eig.lambda1 > 0.0 &&
+                   axes.lambda2 <= 0.5 * eig.lambda1 && norm > 0.0 && std::isfinite(norm) &&
+                   seg.mean.allFinite();
+  if (axes.line_like) axes.minor = eig.v2_unnormalized / norm;
+  return axes;
+}
 
 // A segment in the frame of (5.17) of the current first lock (x along l_j, y across it): its
 // mean and its scatter (M - 1) C, so that a second lock only adds two of these.
@@ -121,10 +164,12 @@ class FastMatcher {
         r2_(options.similarity.r_th * options.similarity.r_th) {
     // For every test segment o, the rotations that make each reference segment parallel to it,
     // sorted and repeated at +-2 pi, so that P_ij is found by a window search around phi_ij.
-    by_rotation_.resize(m_);
     pair_rotation_.resize(static_cast<size_t>(m_) * n_);
+    rot_key_.resize(static_cast<size_t>(m_) * 3 * n_);
+    rot_p_.resize(static_cast<size_t>(m_) * 3 * n_);
+    std::vector<std::pair<double, int>> list;
     for (int o = 0; o < m_; ++o) {
-      auto& list = by_rotation_[o];
+      list.clear();
       for (int p = 0; p < n_; ++p) {
         const double r = matcher_internal::PairRotation(test.segments[o], ref.segments[p]);
         pair_rotation_[static_cast<size_t>(o) * n_ + p] = r;
@@ -133,6 +178,10 @@ class FastMatcher {
         list.push_back({r + 2.0 * kPi, p});
       }
       std::sort(list.begin(), list.end());
+      for (size_t k = 0; k < list.size(); ++k) {
+        rot_key_[static_cast<size_t>(o) * 3 * n_ + k] = list[k].first;
+        rot_p_[static_cast<size_t>(o) * 3 * n_ + k] = list[k].second;
+      }
     }
     pair_.resize(static_cast<size_t>(m_) * n_);
     for (int o = 0; o < m_; ++o) {
@@ -141,10 +190,25 @@ class FastMatcher {
             MakePairConstants(test.segments[o], ref.segments[p]);
       }
     }
+    axes_o_.resize(m_);
+    axes_p_.resize(n_);
+    for (int o = 0; o < m_; ++o) axes_o_[o] = AxesOf(test.segments[o]);
+    for (int p = 0; p < n_; ++p) {
+      axes_p_[p] = AxesOf(ref.segments[p]);
+      const Eigen::Vector2d& c = axes_p_[p].minor;
+      cm_p_.push_back(c.dot(ref.segments[p].mean));
+      tm_p_.push_back(-c.y() * ref.segments[p].mean.x() + c.x() * ref.segments[p].mean.y());
+    }
+    for (int o = 0; o < m_; ++o) {
+      for (int p = 0; p < n_; ++p) {
+        pair_[static_cast<size_t>(o) * n_ + p].e_max = MakeEMax(o, p);
+      }
+    }
+    PrecomputeReferenceFrames();
+    raxis_o_.resize(m_);
     mean0_.resize(m_);
     cov0_.resize(m_);
     frame_o_.resize(m_);
-    frame_p_.resize(n_);
     normal0_.resize(m_);
     alpha0_.resize(m_);
     stamp_o_.assign(m_, 0);
@@ -199,12 +263,8 @@ class FastMatcher {
   // after any rotation the variances along and across g lie between the eigenvalues of C, so
   // s_perp^2 >= lambda_min and s_par^2 <= lambda_max, and (5.13) only adds to s_perp^2.
   static double MinSpreadRatio(const Eigen::Matrix2d& c) {
-    const double sxx = c(0, 0), syy = c(1, 1), sxy = 0.5 * (c(0, 1) + c(1, 0));
-    const double mid = 0.5 * (sxx + syy);
-    const double rad = std::sqrt(0.25 * (sxx - syy) * (sxx - syy) + sxy * sxy);
-    const double l_max = mid + rad;
-    const double l_min = mid - rad;
-    return l_max > 0.0 ? std::max(l_min, 0.0) / l_max : 0.0;
+    const SymmetricEigen2 eig = EigenSymmetric2(c);
+    return eig.lambda1 > 0.0 ? std::max(eig.lambda2, 0.0) / eig.lambda1 : 0.0;
   }
 
   PairConstants MakePairConstants(const LineSegment& so, const LineSegment& sp) const {
@@ -227,31 +287,58 @@ class FastMatcher {
     return pc;
   }
 
-  // Collects P_ij in DP order (by re-sorted test index) into cells_ and returns the index of
-  // the cell (i, j), or -1 when the start pair is ruled out before or after modelling its cells.
-  int BuildCells(int i, int j, const FirstLock& first) {
-    cells_.clear();
+  // |e| bound of the relaxed model (RelaxCell): q > 0 needs po + k_o e^2 < r_th^2 so (5.13,
+  // 5.15), and whatever the lock so <= lambda1_o and po >= lambda2_o (the variances along and
+  // across any direction lie between the eigenvalues), so k_o e^2 < r_th^2 lambda1_o -
+  // lambda2_o; the same for p. The slack covers the rounding of the rotated covariances.
+  double MakeEMax(int o, int p) const {
+    if (!statistical_) return kInf;
+    const PairConstants& pc = pair_[static_cast<size_t>(o) * n_ + p];
+    double e2 = kInf;
+    const auto limit = [&](const SegmentAxes& ax, double k) {
+      const double num = r2_ * ax.lambda1 * (1.0 + 1e-9) - ax.lambda2 * (1.0 - 1e-9) +
+                         1e-15 * std::abs(ax.lambda1);
+      if (!(num > 0.0)) return -1.0;
+      return k > 0.0 ? num / k : kInf;
+    };
+    const double lim_o = limit(axes_o_[o], pc.k_o);
+    const double lim_p = limit(axes_p_[p], pc.k_p);
+    if (lim_o < 0.0 || lim_p < 0.0) return -1.0;
+    e2 = std::min(lim_o, lim_p);
+    if (!std::isfinite(e2)) return kInf;
+    return std::sqrt(e2) * (1.0 + 1e-6) + 1e-12;
+  }
+
+  // Collects P_ij (5.2 step 3) in DP order (by re-sorted test index) into admitted_ and returns
+  // the index of (i, j) in it, or -1 when the start pair is ruled out by the rotation-invariant
+  // bound: a path uses every test and every reference segment at most once, so Q <= the sum of
+  // the best q_bound per row (column).
+  int Admit(int i, int j) {
     admitted_.clear();
     const double phi = pair_rotation_[static_cast<size_t>(i) * n_ + j];
     const double gate = options_.angle_gate_rad;
     const double slack = 1e-9;
     ++stamp_;
-    // Rotation-invariant bound over all locks of (i, j): a path uses every test and every
-    // reference segment at most once, so Q <= the sum of the best q_bound per row (column).
     double sum_o = 0.0, sum_p = 0.0;
-    for (int ro = 0; ro < m_; ++ro) {
-      const int o = cyclic_ ? (i + ro) % m_ : ro;
-      const auto& list = by_rotation_[o];
-      auto it = std::lower_bound(list.begin(), list.end(),
-                                 std::pair<double, int>{phi - gate - slack, -1});
+    int ad_a = -1;
+    const double key_lo = phi - gate - slack, key_hi = phi + gate + slack;
+    const size_t len = static_cast<size_t>(3) * n_;
+    for (int ro = 0, o = cyclic_ ? i : 0; ro < m_; ++ro, o = (o + 1 == m_ ? 0 : o + 1)) {
+      const double* keys = &rot_key_[static_cast<size_t>(o) * len];
+      const int* ps = &rot_p_[static_cast<size_t>(o) * len];
       double row_max = 0.0;
-      for (; it != list.end() && it->first <= phi + gate + slack; ++it) {
-        const int p = it->second;
+      for (size_t k = std::lower_bound(keys, keys + len, key_lo) - keys;
+           k < len && keys[k] <= key_hi; ++k) {
+        const int p = ps[k];
         const size_t op = static_cast<size_t>(o) * n_ + p;
         if (!matcher_internal::Admitted(pair_rotation_[op], phi, gate)) continue;  // (5.2)
-        const int rp = cyclic_ ? (p - j + n_) % n_ : p;
-        // In cyclic mode a cell in row or column 0 other than (i, j) lies on no path.
-        if (cyclic_ && (ro == 0) != (rp == 0)) continue;
+        int rp = p;
+        if (cyclic_) {
+          rp = p >= j ? p - j : p - j + n_;
+          // In cyclic mode a cell in row or column 0 other than (i, j) lies on no path.
+          if ((ro == 0) != (rp == 0)) continue;
+        }
+        if (o == i && p == j) ad_a = static_cast<int>(admitted_.size());
         admitted_.push_back({o, p, ro, rp});
         const double qb = pair_[op].q_bound;
         row_max = std::max(row_max, qb);
@@ -267,8 +354,12 @@ class FastMatcher {
       sum_o += row_max;
     }
     if (std::min(sum_o, sum_p) * (1.0 + 1e-9) < Threshold()) return -1;
+    return ad_a;
+  }
 
-    // The test segments after the first lock, as TransformSegment moves them.
+  // The test segments after the first lock, as TransformSegment moves them, and the per-segment
+  // quantities of the shift frame (5.17) and of RelaxCell.
+  void TransformTest(const FirstLock& first) {
     const Eigen::Matrix2d rot = first.T0.rotation();
     const Eigen::Vector2d t0 = first.T0.translation();
     for (int o = 0; o < m_; ++o) {
@@ -276,33 +367,144 @@ class FastMatcher {
       mean0_[o] = t0 + rot * seg.mean;
       cov0_[o] = rot * seg.covariance * rot.transpose();
       normal0_[o] = rot * seg.v2;
+      raxis_o_[o] = rot * axes_o_[o].minor;
       if (!statistical_) alpha0_[o] = NormalizeAngle(std::atan2(normal0_[o].y(), normal0_[o].x()));
       frame_o_[o] = InShiftFrame(mean0_[o], cov0_[o], seg.num_points, first.direction);
     }
-    for (int p = 0; p < n_; ++p) {
-      const LineSegment& seg = ref_.segments[p];
-      frame_p_[p] = InShiftFrame(seg.mean, seg.covariance, seg.num_points, first.direction);
+  }
+
+  // The reference side depends on j only (u = v1_j): computed once per call for every j.
+  void PrecomputeReferenceFrames() {
+    frame_pj_.resize(static_cast<size_t>(n_) * n_);
+    a1_pj_.resize(static_cast<size_t>(n_) * n_);
+    b1_pj_.resize(static_cast<size_t>(n_) * n_);
+    for (int j = 0; j < n_; ++j) {
+      const Eigen::Vector2d& u = ref_.segments[j].v1;  // FirstLock::direction
+      for (int p = 0; p < n_; ++p) {
+        const LineSegment& seg = ref_.segments[p];
+        const size_t jp = static_cast<size_t>(j) * n_ + p;
+        frame_pj_[jp] = InShiftFrame(seg.mean, seg.covariance, seg.num_points, u);
+        const Eigen::Vector2d& c = axes_p_[p].minor;
+        a1_pj_[jp] = c.dot(u);
+        b1_pj_[jp] = -c.y() * u.x() + c.x() * u.y();
+      }
     }
-    const Eigen::Vector2d& u = first.direction;
+  }
+
+  void SelectReference(int j) {
+    frame_p_ = &frame_pj_[static_cast<size_t>(j) * n_];
+    a1_p_ = &a1_pj_[static_cast<size_t>(j) * n_];
+    b1_p_ = &b1_pj_[static_cast<size_t>(j) * n_];
+  }
+
+  // The relaxed model of an admitted cell (see Relaxed). Exact: q > 0 needs |e(s)| < e_max
+  // (MakeEMax) with e(s) = g . (m_o(s) - m_p), g the minor axis of C*_op (5.11, 5.14). In the
+  // double-angle form the deviator of C*_op is the weighted sum of those of C_o and C_p, so its
+  // axes lie between theirs: g is within beta of the minor axis c of C_p, cos(beta) = |c . c_o|
+  // after the first lock's rotation. Writing g = cos(t) c + sin(t) c_perp, |t| <= beta, gives
+  // |e| >= g(s) = cos(beta) |A(s)| - sin(beta) |B(s)| with A = c . d, B = c_perp . d, d =
+  // m_o(s) - m_p, both linear in s; g < e_max is then bounded by one interval or two rays (see
+  // below). Cells with beta > 45 degrees or ill-defined axes stay unconstrained.
+  Relaxed RelaxCell(const Admission& ad) const {
+    Relaxed r;
+    const PairConstants& pc = pair_[static_cast<size_t>(ad.o) * n_ + ad.p];
+    r.q_bound = pc.q_bound;
+    if (!statistical_) return r;
+    if (!(pc.q_bound > 0.0) || pc.e_max < 0.0) {
+      r.Kill();
+      return r;
+    }
+    const double E = pc.e_max;
+    if (!std::isfinite(E) || !axes_o_[ad.o].line_like || !axes_p_[ad.p].line_like) return r;
+    const Eigen::Vector2d& c = axes_p_[ad.p].minor;
+    const Eigen::Vector2d& w = raxis_o_[ad.o];
+    double cb = std::abs(w.dot(c));
+    double sb = std::abs(w.x() * c.y() - w.y() * c.x());
+    if (!(cb >= 0.7)) return r;
+    cb -= 1e-6;  // widens the cone for rounding of the axes
+    sb += 1e-6;
+    const Eigen::Vector2d& m = mean0_[ad.o];
+    const double A0 = c.dot(m) - cm_p_[ad.p];
+    const double B0 = -c.y() * m.x() + c.x() * m.y() - tm_p_[ad.p];
+    const double A1 = a1_p_[ad.p];
+    const double B1 = b1_p_[ad.p];
+    if (!std::isfinite(A0) || !std::isfinite(B0)) return r;
+    const double ka = cb * std::abs(A1);
+    const double kb = sb * std::abs(B1);
+    // Two lower bounds of g, both valid everywhere; the support is within both.
+    // (a) Around the zero s_A of A: |A| = |A1| |s - s_A| and |B| <= |B(s_A)| + |B1| |s - s_A|,
+    //     so g < E needs |s - s_A| < (E + sb |B(s_A)|) / (cb |A1| - sb |B1|) when that is > 0.
+    double lo = -kInf, hi = kInf;
+    if (ka > kb) {
+      const double s_a = -A0 / A1;
+      const double half = (E + sb * std::abs(B0 + B1 * s_a)) / (ka - kb);
+      lo = s_a - half;
+      hi = s_a + half;
+    }
+    // (b) Around the zero s_B of B: |A| >= |A(s_B)| - |A1| |s - s_B|, so g < E needs
+    //     |s - s_B| > (cb |A(s_B)| - E) / (cb |A1| + sb |B1|): a hole in the line.
+    double hole_lo = kInf, hole_hi = -kInf;
+    if (B1 != 0.0) {
+      const double s_b = -B0 / B1;
+      const double rho = (cb * std::abs(A0 + A1 * s_b) - E) / (ka + kb);
+      if (rho > 0.0) {
+        hole_lo = s_b - rho;
+        hole_hi = s_b + rho;
+      }
+    }
+    if (hole_lo <= hole_hi) {
+      r.lo1 = lo;
+      r.hi1 = std::min(hi, hole_lo);
+      r.lo2 = std::max(lo, hole_hi);
+      r.hi2 = hi;
+    } else {
+      r.lo1 = lo;
+      r.hi1 = hi;
+    }
+    // Widen for rounding; +-inf stay as they are (an empty second interval is [inf, -inf]).
+    const auto down = [](double x) { return std::isfinite(x) ? x - Widen(x) : x; };
+    const auto up = [](double x) { return std::isfinite(x) ? x + Widen(x) : x; };
+    r.lo1 = down(r.lo1);
+    r.hi1 = up(r.hi1);
+    r.lo2 = down(r.lo2);
+    r.hi2 = up(r.hi2);
+    if (std::isnan(r.lo1) || std::isnan(r.hi1) || std::isnan(r.lo2) || std::isnan(r.hi2)) {
+      Relaxed unconstrained;
+      unconstrained.q_bound = r.q_bound;
+      return unconstrained;
+    }
+    if (!(r.lo1 <= r.hi1) && !(r.lo2 <= r.hi2)) r.Kill();
+    return r;
+  }
+
+  // Models the admitted cells exactly into cells_ (in admitted_ order, i.e. DP order) and
+  // returns the index of the cell (i, j), or -1 when it has q = 0 everywhere or the exact
+  // rotation-invariant bound rules the start pair out. With `relaxed`, only cells whose relaxed
+  // support overlaps [s_lo, s_hi] are modelled: the others have q = 0 at every shift in it.
+  int BuildExactCells(int ad_a, bool relaxed, double s_lo, double s_hi) {
+    cells_.clear();
+    cell_of_.assign(admitted_.size(), -1);
     int cell_a = -1;
-    for (const Admission& ad : admitted_) {
+    for (int k = 0; k < static_cast<int>(admitted_.size()); ++k) {
+      if (relaxed && k != ad_a && !relaxed_[k].Overlaps(s_lo, s_hi)) continue;
+      const Admission& ad = admitted_[k];
       Cell& c = cells_.emplace_back();
       c.o = ad.o;
       c.p = ad.p;
       c.ro = ad.ro;
       c.rp = ad.rp;
-      if (!ModelCell(c, u)) {
+      if (!ModelCell(c, dir_)) {
         cells_.pop_back();
         continue;
       }
-      if (ad.o == i && ad.p == j) cell_a = static_cast<int>(cells_.size()) - 1;
+      cell_of_[k] = static_cast<int>(cells_.size()) - 1;
+      if (k == ad_a) cell_a = cell_of_[k];
     }
     if (cell_a < 0) return -1;
 
     // The same bound with the exact q_ub of the modelled cells.
     ++stamp_;
-    sum_o = 0.0;
-    sum_p = 0.0;
+    double sum_o = 0.0, sum_p = 0.0;
     for (const Cell& c : cells_) {
       if (stamp_o_[c.o] != stamp_) {
         stamp_o_[c.o] = stamp_;
@@ -325,6 +527,29 @@ class FastMatcher {
     return cell_a;
   }
 
+  // Per-lock bounds over locks_ (sorted by s): bound_[x] = the sum of w over the intervals
+  // given to AddToLocks that contain locks_[x].s. Every cell of a lock's path has q > 0 at its
+  // s, so the sum over the cells whose support contains s bounds Q_max,ijkl (5.24).
+  void ResetLockBounds() {
+    lock_s_.resize(locks_.size());
+    for (size_t x = 0; x < locks_.size(); ++x) lock_s_[x] = locks_[x].s;
+    bound_.assign(locks_.size() + 1, 0.0);
+  }
+  void AddToLocks(double lo, double hi, double w) {
+    if (!(lo <= hi) || lock_s_.empty() || hi < lock_s_.front() || lo > lock_s_.back()) return;
+    const auto first = std::lower_bound(lock_s_.begin(), lock_s_.end(), lo);
+    const auto last = std::upper_bound(first, lock_s_.end(), hi);
+    bound_[first - lock_s_.begin()] += w;
+    bound_[last - lock_s_.begin()] -= w;
+  }
+  void FinishLockBounds() {
+    for (size_t x = 1; x < locks_.size(); ++x) bound_[x] += bound_[x - 1];
+  }
+  bool BoundMayReach(size_t x) const {
+    // Slack for the rounding of the running sums.
+    return bound_[x] * (1.0 + 1e-9) + 1e-9 >= Threshold();
+  }
+
   // Fills the closed-form model of cell c; false when q = 0 for every shift.
   bool ModelCell(Cell& c, const Eigen::Vector2d& u) const {
     const LineSegment& sp = ref_.segments[c.p];
@@ -342,17 +567,10 @@ class FastMatcher {
       c.k_p = pc.k_p;
       // g of (5.11): the same closed-form eigenvector as CombineSegments.
       const Eigen::Matrix2d cstar = pc.w_o * cov_o + (1.0 - pc.w_o) * sp.covariance;
-      const double sxx = cstar(0, 0);
-      const double syy = cstar(1, 1);
-      const double sxy = 0.5 * (cstar(0, 1) + cstar(1, 0));
-      const double trace = sxx + syy;
-      const double root = std::sqrt((sxx - syy) * (sxx - syy) + 4.0 * sxy * sxy);
-      const double lambda2 = 0.5 * (trace - root);
-      const Eigen::Vector2d v2a(sxy, lambda2 - sxx);
-      const Eigen::Vector2d v2b(lambda2 - syy, sxy);
-      Eigen::Vector2d v2 = v2a.squaredNorm() >= v2b.squaredNorm() ? v2a : v2b;
+      const SymmetricEigen2 eig = EigenSymmetric2(cstar);
+      Eigen::Vector2d v2 = eig.v2_unnormalized;
       const double norm = v2.norm();
-      if (!(root > 1e-12 * std::abs(trace)) || !(norm > 0.0)) {
+      if (!eig.anisotropic() || !(norm > 0.0)) {
         v2 = n0.squaredNorm() > 0.0 ? n0 : sp.v2;
         if (!(v2.squaredNorm() > 0.0)) v2 = Eigen::Vector2d::UnitX();
         v2.normalize();
@@ -416,18 +634,10 @@ class FastMatcher {
       }
       q_ub = 1.0 / (1.0 + c.gb2);
     }
-    // The normal must not flip: a_o(s) >= 0 when dot0 > 0 (the only admitted case for a gate
-    // below 90 degrees), a_o(s) < 0 when dot0 < 0.
-    if (c.dot0 == 0.0) return false;
-    const double sign = c.dot0 > 0.0 ? 1.0 : -1.0;
-    const double a0 = sign * c.a0, a1 = sign * c.a1;
-    if (a1 > 0.0) {
-      lo = std::max(lo, -a0 / a1);
-    } else if (a1 < 0.0) {
-      hi = std::min(hi, -a0 / a1);
-    } else if (!(a0 >= 0.0)) {
-      return false;
-    }
+    // Faces looking at each other never match (SegmentSimilarity). TransformSegment keeps the
+    // observed side of the normal, so n_o . v2_p does not depend on the shift (a_o(s) may turn
+    // negative when the moved line passes behind the sensor; that does not change q).
+    if (!(c.dot0 > 0.0)) return false;
     lo -= Widen(lo);
     hi += Widen(hi);
     if (!(lo <= hi)) return false;
@@ -440,9 +650,7 @@ class FastMatcher {
   // q(o, p) of the cell at shift s: SegmentSimilarity of the moved segment o and p, in closed
   // form.
   double Eval(const Cell& c, double s) const {
-    const double a = c.a0 + s * c.a1;
-    const double dot = a < 0.0 ? -c.dot0 : c.dot0;
-    if (!(dot > 0.0)) return 0.0;
+    if (!(c.dot0 > 0.0)) return 0.0;  // see ModelCell
     if (statistical_) {
       const double e = c.e0 + s * c.gamma;
       const double e2 = e * e;
@@ -464,52 +672,105 @@ class FastMatcher {
     const LineSegment& seg_j = ref_.segments[j];
     const FirstLock first = matcher_internal::MakeFirstLock(seg_i, seg_j);
     if (!prior_.RotationMayPass(first.T0.phi())) return;
-    const int cell_a = BuildCells(i, j, first);
-    if (cell_a < 0) return;
-    const Cell& a = cells_[cell_a];
-    ++stats_.modelled_start_pairs;
-    // The second locks: their shifts xi_kl (5.17) and transforms.
+    const int ad_a = Admit(i, j);
+    if (ad_a < 0) return;
+    dir_ = first.direction;
+    SelectReference(j);
+    TransformTest(first);
+
+    // Stage 1, relaxed: supports and bounds without eigen-decompositions (RelaxCell).
+    relaxed_.resize(admitted_.size());
+    for (size_t k = 0; k < admitted_.size(); ++k) relaxed_[k] = RelaxCell(admitted_[k]);
+    const Relaxed& ra = relaxed_[ad_a];
+    if (ra.Dead()) return;
+    // The second locks (k, l) in P_ij \ {(i, j)}: their shifts xi_kl (5.17) and transforms.
     locks_.clear();
-    double s_min = kInf, s_max = -kInf;
-    for (int b = 0; b < static_cast<int>(cells_.size()); ++b) {
-      if (b == cell_a) continue;
-      const Cell& cb = cells_[b];
-      if (!matcher_internal::LockOrderValid(cyclic_, i, j, cb.o, cb.p)) continue;
+    for (int b = 0; b < static_cast<int>(admitted_.size()); ++b) {
+      if (b == ad_a) continue;
+      const Admission& ab = admitted_[b];
+      if (relaxed_[b].Dead()) continue;
+      if (!matcher_internal::LockOrderValid(cyclic_, i, j, ab.o, ab.p)) continue;
       const SecondShift shift =
-          ShiftOfLock(frame_o_[cb.o], frame_p_[cb.p], options_.min_lock_angle_rad);  // (5.17)
+          ShiftOfLock(frame_o_[ab.o], frame_p_[ab.p], options_.min_lock_angle_rad);  // (5.17)
       const double s = -shift.xi_m;
       // The start pair and the second lock must themselves have q > 0 to be on a path.
-      if (s < cb.lo || s > cb.hi || s < a.lo || s > a.hi) continue;
+      if (!ra.Contains(s) || !relaxed_[b].Contains(s)) continue;
       if (prior_.active() && !prior_.Passes(matcher_internal::LockTransform(first, s))) continue;
-      ++stats_.locks;
       locks_.push_back({b, s});
-      s_min = std::min(s_min, s);
-      s_max = std::max(s_max, s);
     }
     if (locks_.empty()) return;
-
-    // Exact bound per lock in O(1): the shift axis [s_min, s_max] is cut into bins, and each bin
-    // holds the sum of q_ub over the cells whose interval overlaps it. Every cell of a path at s
-    // has q > 0 there, so it overlaps the bin of s, and Q <= the bin's sum.
-    const int num_bins = std::clamp(static_cast<int>(locks_.size()), 1, kMaxBins);
-    const double width = (s_max - s_min) / num_bins;
-    const double inv_width = width > 0.0 ? 1.0 / width : 0.0;
-    const auto bin_of = [&](double s) {
-      if (!(s > s_min)) return 0;
-      if (!(s < s_max)) return num_bins - 1;
-      return std::min(static_cast<int>((s - s_min) * inv_width), num_bins - 1);
-    };
-    std::fill(bins_.begin(), bins_.begin() + num_bins + 1, 0.0);
-    for (const Cell& c : cells_) {
-      if (c.hi < s_min || c.lo > s_max) continue;
-      bins_[bin_of(c.lo)] += c.q_ub;
-      bins_[bin_of(c.hi) + 1] -= c.q_ub;
+    // Rows and columns once more, now with the cells whose support reaches the locks' shifts.
+    {
+      double s_min = kInf, s_max = -kInf;
+      for (const PendingLock& lock : locks_) {
+        s_min = std::min(s_min, lock.s);
+        s_max = std::max(s_max, lock.s);
+      }
+      ++stamp_;
+      double sum_o = 0.0, sum_p = 0.0;
+      for (size_t k = 0; k < admitted_.size(); ++k) {
+        const Relaxed& r = relaxed_[k];
+        if (!r.Overlaps(s_min, s_max)) continue;
+        const Admission& ad = admitted_[k];
+        const double qb = r.q_bound;
+        if (stamp_o_[ad.o] != stamp_) {
+          stamp_o_[ad.o] = stamp_;
+          max_o_[ad.o] = 0.0;
+        }
+        if (stamp_p_[ad.p] != stamp_) {
+          stamp_p_[ad.p] = stamp_;
+          max_p_[ad.p] = 0.0;
+        }
+        if (qb > max_o_[ad.o]) {
+          sum_o += qb - max_o_[ad.o];
+          max_o_[ad.o] = qb;
+        }
+        if (qb > max_p_[ad.p]) {
+          sum_p += qb - max_p_[ad.p];
+          max_p_[ad.p] = qb;
+        }
+      }
+      if (std::min(sum_o, sum_p) * (1.0 + 1e-9) + 1e-9 < Threshold()) return;
     }
-    for (int k = 1; k < num_bins; ++k) bins_[k] += bins_[k - 1];
+    std::sort(locks_.begin(), locks_.end(), [](const PendingLock& x, const PendingLock& y) {
+      return x.s < y.s;  // the order only affects how early the bound prunes
+    });
+    ResetLockBounds();
+    for (const Relaxed& r : relaxed_) {
+      if (r.Dead()) continue;
+      AddToLocks(r.lo1, r.hi1, r.q_bound);
+      AddToLocks(r.lo2, r.hi2, r.q_bound);
+    }
+    FinishLockBounds();
+    size_t kept = 0;
+    for (size_t x = 0; x < locks_.size(); ++x) {
+      if (BoundMayReach(x)) locks_[kept++] = locks_[x];
+    }
+    locks_.resize(kept);
+    if (locks_.empty()) return;
 
+    // Stage 2, exact: the cells that can be active at one of the remaining shifts.
+    const int cell_a = BuildExactCells(ad_a, /*relaxed=*/true, locks_.front().s, locks_.back().s);
+    if (cell_a < 0) return;
+    ++stats_.modelled_start_pairs;
+    const Cell& a = cells_[cell_a];
+    kept = 0;
     for (const PendingLock& lock : locks_) {
-      // Slack for the rounding of the running sums.
-      if (bins_[bin_of(lock.s)] * (1.0 + 1e-9) + 1e-9 < Threshold()) continue;
+      const int b = cell_of_[lock.cell];
+      if (b < 0) continue;
+      const Cell& cb = cells_[b];
+      if (lock.s < cb.lo || lock.s > cb.hi || lock.s < a.lo || lock.s > a.hi) continue;
+      ++stats_.locks;
+      locks_[kept++] = {b, lock.s};
+    }
+    locks_.resize(kept);
+    if (locks_.empty()) return;
+    ResetLockBounds();
+    for (const Cell& c : cells_) AddToLocks(c.lo, c.hi, c.q_ub);
+    FinishLockBounds();
+    for (size_t x = 0; x < locks_.size(); ++x) {
+      if (!BoundMayReach(x)) continue;
+      const PendingLock& lock = locks_[x];
       const Cell& cb = cells_[lock.cell];
       const double Q = EvaluateLock(cell_a, lock.cell, lock.s, Threshold(), nullptr);
       if (Q > 0.0 && Q >= Threshold()) {
@@ -666,10 +927,17 @@ class FastMatcher {
     const double saved_floor = q_floor_;
     best_q_ = 0.0;  // no pruning
     q_floor_ = 0.0;
-    const int cell_a = BuildCells(lock.i, lock.j, first);
+    path->clear();
+    const int ad_a = Admit(lock.i, lock.j);
+    int cell_a = -1;
+    if (ad_a >= 0) {
+      dir_ = first.direction;
+      SelectReference(lock.j);
+      TransformTest(first);
+      cell_a = BuildExactCells(ad_a, /*relaxed=*/false, -kInf, kInf);
+    }
     best_q_ = saved_best;
     q_floor_ = saved_floor;
-    path->clear();
     if (cell_a < 0) return;
     for (int b = 0; b < static_cast<int>(cells_.size()); ++b) {
       if (cells_[b].o != lock.k || cells_[b].p != lock.l) continue;
@@ -691,11 +959,14 @@ class FastMatcher {
   const bool statistical_;
   const double r_th_, r2_;
 
-  std::vector<std::vector<std::pair<double, int>>> by_rotation_;
+  // Per test segment o, the rotations PairRotation(o, p) of all p, repeated at +-2 pi and
+  // sorted (rot_key_), with their p (rot_p_): P_ij is a window search around phi_ij.
+  std::vector<double> rot_key_;
+  std::vector<int> rot_p_;
   std::vector<double> pair_rotation_;
   std::vector<Eigen::Vector2d> mean0_;
   std::vector<Eigen::Matrix2d> cov0_;
-  std::vector<ShiftFrameStats> frame_o_, frame_p_;
+  std::vector<ShiftFrameStats> frame_o_;
   std::vector<Eigen::Vector2d> normal0_;
   std::vector<double> alpha0_;
   std::vector<PairConstants> pair_;
@@ -706,9 +977,20 @@ class FastMatcher {
     int cell;
     double s;
   };
-  static constexpr int kMaxBins = 256;
   std::vector<PendingLock> locks_;
-  std::vector<double> bins_ = std::vector<double>(kMaxBins + 1, 0.0);
+  std::vector<double> lock_s_, bound_;
+  std::vector<SegmentAxes> axes_o_, axes_p_;
+  std::vector<double> cm_p_, tm_p_;  // c . m_p and c_perp . m_p per reference segment
+  // Per (j, p): the shift frame of p, c . u and c_perp . u for u = v1_j; the pointers select j.
+  std::vector<ShiftFrameStats> frame_pj_;
+  std::vector<double> a1_pj_, b1_pj_;
+  const ShiftFrameStats* frame_p_ = nullptr;
+  const double* a1_p_ = nullptr;
+  const double* b1_p_ = nullptr;
+  std::vector<Eigen::Vector2d> raxis_o_;  // minor axes of the test segments after it
+  std::vector<Relaxed> relaxed_;          // parallel to admitted_
+  std::vector<int> cell_of_;              // admitted_ index -> cells_ index or -1
+  Eigen::Vector2d dir_ = Eigen::Vector2d::UnitY();  // shift direction of the current first lock
   std::vector<unsigned> stamp_o_, stamp_p_;
   std::vector<double> max_o_, max_p_;
   unsigned stamp_ = 0;

@@ -101,8 +101,10 @@ struct MatchHypothesis {
 // Work counters, for benchmarks and tests of the pruning; they do not affect the result.
 struct MatchStats {
   long start_pairs = 0;      // (i, j) examined
-  long modelled_start_pairs = 0;  // (i, j) not ruled out before modelling their cells
-  long locks = 0;            // (i, j, k, l) with a valid second shift
+  long modelled_start_pairs = 0;  // (i, j) whose cells were modelled exactly (fast matcher)
+  // Fast matcher: locks that survived the relaxed first stage and lie in the exact supports of
+  // both lock cells; exhaustive matcher: every (i, j, k, l) with a valid second shift.
+  long locks = 0;
   long gathered_locks = 0;   // locks whose active cells were collected for the exact bound
   long dp_runs = 0;          // locks whose DP was run
 };
@@ -122,11 +124,21 @@ struct MatchResult {
 
 // The matcher used everywhere: returns exactly the result of MatchScansExhaustive (same Q_max,
 // P_opt and hypotheses, up to rounding), but skips locks and cells that provably cannot
-// contribute: dropouts never enter the list-based DP, only R1 and R2 are visited, the cells of a
-// start pair are modelled in closed form as functions of the remaining shift so that those with
-// q = 0 are discarded by an interval test, and locks whose exact upper bound on Q is below
-// min_hypothesis_ratio times the best Q so far are not evaluated. Thread-compatible; allocates
-// per call, not per lock. `options` must be valid (a CHECK).
+// contribute. Every skip rests on an upper bound of Q that holds for every lock it discards, and
+// a lock is only discarded when that bound is below min_hypothesis_ratio times the best Q found
+// so far (such locks are dropped from the result anyway), so Q_max, P_opt, the n best and the
+// ambiguity flag are those of the exhaustive search:
+//  1. per start pair, the best rotation-invariant q bound per row (column) of P_ij;
+//  2. a relaxed first stage without eigen-decompositions: for each admitted cell a superset of
+//     the remaining shifts s with q > 0 (at most two intervals, from the cone in which the
+//     pooled axis of (5.11) must lie) and a q bound; a lock's Q is at most the sum over the
+//     cells whose superset contains its s (5.24 adds q > 0 only). Start pairs none of whose
+//     locks can reach the threshold are never modelled exactly;
+//  3. the exact closed-form model of the remaining cells as functions of s, so that cells with
+//     q = 0 are discarded by an interval test, and the same per-lock sum with exact supports;
+//  4. per lock, the exact q of its active cells, at most one per row and column (a path uses
+//     each segment once); only then the list-based DP over R1 and R2 (5.24, 5.26, 5.27).
+// Thread-compatible; allocates per call, not per lock. `options` must be valid (a CHECK).
 MatchResult MatchScans(const SegmentScan& test, const SegmentScan& ref,
                        const MatcherOptions& options);
 

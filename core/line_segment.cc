@@ -8,6 +8,7 @@
 #include "absl/base/internal/raw_logging.h"
 #include "absl/strings/str_format.h"
 #include "core/pose2.h"
+#include "core/symmetric_eigen2.h"
 
 namespace panoloc::core {
 namespace {
@@ -40,16 +41,11 @@ LineSegment FitLineSegment(std::span<const Eigen::Vector2d> points) {
   syy *= norm;
   sxy *= norm;
 
-  // Eigenvalues (4.6).
-  const double root = std::sqrt((sxx - syy) * (sxx - syy) + 4.0 * sxy * sxy);
-  const double lambda1 = 0.5 * (sxx + syy + root);
-  const double lambda2 = std::max(0.0, 0.5 * (sxx + syy - root));
-
-  // Eigenvector of lambda2 (4.10). Both printed forms are exact; take the one with the larger
-  // norm, which is the numerically well-conditioned one.
-  const Eigen::Vector2d v2a(sxy, lambda2 - sxx);
-  const Eigen::Vector2d v2b(sxx - lambda1, sxy);  // = [lambda2 - s_yy, s_xy]
-  Eigen::Vector2d v2 = v2a.squaredNorm() >= v2b.squaredNorm() ? v2a : v2b;
+  // Eigenvalues (4.6) and the eigenvector of lambda2 (4.10), in closed form.
+  const SymmetricEigen2 eig = EigenSymmetric2(sxx, syy, sxy);
+  const double lambda1 = eig.lambda1;
+  const double lambda2 = std::max(0.0, eig.lambda2);
+  Eigen::Vector2d v2 = eig.v2_unnormalized;
   if (v2.squaredNorm() < 1e-300) {
     // Isotropic or degenerate distribution: the line through the first and last point.
     const Eigen::Vector2d chord = points.back() - points.front();

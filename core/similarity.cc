@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_format.h"
 #include "core/pose2.h"
+#include "core/symmetric_eigen2.h"
 
 namespace panoloc::core {
 namespace {
@@ -36,17 +37,10 @@ SquaredCombination CombineSquared(const LineSegment& o, const LineSegment& p) {
 
   // Closed-form eigenvector of the smaller eigenvalue of the symmetric 2x2 C*_op: both rows of
   // (C - lambda2 I) v = 0 give an exact form; the longer one is the well-conditioned one.
-  const double sxx = c.c_star_op(0, 0);
-  const double syy = c.c_star_op(1, 1);
-  const double sxy = 0.5 * (c.c_star_op(0, 1) + c.c_star_op(1, 0));
-  const double trace = sxx + syy;
-  const double root = std::sqrt((sxx - syy) * (sxx - syy) + 4.0 * sxy * sxy);
-  const double lambda2 = 0.5 * (trace - root);
-  const Eigen::Vector2d v2a(sxy, lambda2 - sxx);
-  const Eigen::Vector2d v2b(lambda2 - syy, sxy);
-  Eigen::Vector2d v2 = v2a.squaredNorm() >= v2b.squaredNorm() ? v2a : v2b;
+  const SymmetricEigen2 eig = EigenSymmetric2(c.c_star_op);
+  Eigen::Vector2d v2 = eig.v2_unnormalized;
   const double norm = v2.norm();
-  if (!(root > 1e-12 * std::abs(trace)) || !(norm > 0.0)) {
+  if (!eig.anisotropic() || !(norm > 0.0)) {
     // Isotropic C*_op: g has no direction of its own; take that of o (or p).
     v2 = o.v2.squaredNorm() > 0.0 ? o.v2 : p.v2;
     if (!(v2.squaredNorm() > 0.0)) v2 = Eigen::Vector2d::UnitX();

@@ -245,15 +245,18 @@ TEST(DpMatcherTest, FastMatcherEqualsExhaustiveOnRectilinearWorldsWithCollinearP
   EXPECT_GT(with_hypotheses, 80);
 }
 
-// A wide angle gate admits pairs whose principal axes differ by more than 45 degrees (the
-// relaxed model leaves those unconstrained), and a large r_th admits blob-like segments whose
-// axes are ill-defined; both paths must stay exact.
-TEST(DpMatcherTest, FastMatcherEqualsExhaustiveWithWideGateAndLargeThreshold) {
-  for (uint64_t seed = 4001; seed <= 4060; ++seed) {
+// A wide angle gate admits pairs whose axes differ by tens of degrees after the first lock (up
+// to 60, where the relaxed model of the first stage leaves a cell unconstrained), and moved
+// lines that pass behind the sensor (a < 0); a large r_th admits blob-like segments whose axes
+// are ill-defined. All of it must stay exact.
+TEST(DpMatcherTest, FastMatcherEqualsExhaustiveWithAWideGateAndLargeThreshold) {
+  for (uint64_t seed = 4001; seed <= 4100; ++seed) {
     const RandomCase c = MakeRandomCase(seed, 8);
     MatcherOptions options;
     options.angle_gate_rad = (seed % 2 == 0 ? 60.0 : 30.0) * kDeg;
-    //RTH
+    options.similarity.r_th = seed % 3 == 0 ? 0.9 : 0.35;
+    options.min_hypothesis_ratio = 0.4;
+    if (seed % 5 == 0) options.similarity.measure = SimilarityMeasure::kGeometrical;
     ExpectSameResult(MatchScans(c.test, c.ref, options),
                      MatchScansExhaustive(c.test, c.ref, options), absl::StrCat("seed ", seed));
   }
