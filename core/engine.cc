@@ -59,8 +59,9 @@ double MaxTranslationSigma(const Eigen::Matrix3d& covariance) {
 // translation of the least squares (6.12) by (sum w v_p v_p^T)^+ sum w v_p delta_l over the
 // pairs, weighted here by the number of points. A range offset delta moves each segment by
 // delta times the cosine of its incidence; a warp kappa of the angles, growing linearly from
-// -kappa / 2 at the first sample to kappa / 2 at the last, moves it tangentially by
-// r (u - 1/2) kappa, u the position of its mean in the turn.
+// -kappa / 2 at the first sample to kappa / 2 at the last, moves each of its points
+// tangentially by r (u - 1/2) kappa, u the sample's position in the turn; the segment moves by
+// the mean of their normal components (see drift_and_warp).
 struct ScanNoiseSigmas {
   double angle_offset_steps;
   double heading_rad;
@@ -103,14 +104,30 @@ Eigen::Matrix3d ScanNoise(const ScanNoiseSigmas& sigmas, const SegmentScan& test
     const double range = l.mean.norm();
     if (!(range > 0.0)) return Eigen::Vector2d::Zero();
     const Eigen::Vector2d beam = l.mean / range;
-    const Eigen::Vector2d tangent(-beam.y(), beam.x());
     double warp = 0.0;
     const double step = s.sensor.angular_resolution_rad;
     if (step > 0.0 && s.sensor.IsPanoramic()) {
-      const double n = std::max(1.0, std::round(2.0 * 3.141592653589793 / step));
-      double mid = 0.5 * (l.first_index + l.last_index);
-      if (l.last_index < l.first_index) mid = std::fmod(mid + 0.5 * n, n);
-      warp = range * (mid / n - 0.5) * l.v2.dot(tangent);
+      // A sample at position u / n in the turn is rotated by (u / n - 1/2) kappa, which moves its
+      // point p normally to the line by (u / n - 1/2) kappa v2^T J p = -(u / n - 1/2) kappa a
+      // tan(theta - alpha), theta its bearing. The least squares fit (4.4)-(4.11) shifts the
+      // line by the mean of these over its samples. The product is not linear along the line, so
+      // it is averaged over the samples rather than taken at the mean point: for a segment across
+      // the seam at the index pulse (3.2.5) the warp jumps by kappa there, the samples on either
+      // side move the same way and the line moves by about kappa / 2 times their mean lateral
+      // distance from the beam through the seam, while at its mean point it would vanish.
+      const int n = static_cast<int>(std::max(1.0, std::round(2.0 * 3.141592653589793 / step)));
+      const int first = std::clamp(l.first_index, 0, n - 1);
+      const int count = (l.last_index - first + n) % n + 1;
+      const double span = l.rho_e_rad - l.rho_s_rad;
+      double sum = 0.0;
+      for (int i = 0; i < count; ++i) {
+        const int u = (first + i) % n;
+        const double theta = l.rho_s_rad + (count > 1 ? span * i / (count - 1.0) : 0.0);
+        const double c = std::cos(theta - l.alpha_rad);
+        if (!(c > 1e-3)) continue;
+        sum += (static_cast<double>(u) / n - 0.5) * -l.a_m * std::sin(theta - l.alpha_rad) / c;
+      }
+      warp = sum / count;
     }
     return Eigen::Vector2d(std::abs(l.v2.dot(beam)), warp);
   };

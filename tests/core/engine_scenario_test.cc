@@ -247,14 +247,17 @@ TEST_P(StandingTest, BestMatchJitterIsSmallAndItsCovarianceConsistent) {
   // SharedReferenceNeesBand, which is exact for this structure. Its weakness: a covariance off
   // by a factor of about 2 still passes. Hence also the per-scan part, printed: the errors about
   // their mean, e_k - mean(e) = n_k - mean(n), under C_k / 2, times n / (n - 1), whose band is
-  // chi^2(3 (n - 1)) / (n - 1) independent of n_0. Measured (Release): lab NEES 4.77 with
-  // per-scan 3.92, hall 3.49 with per-scan 5.56, against the per-scan band [2.27, 3.83]: the
-  // high total of the lab is mostly its common part (the first scan's error, 1.2 to 1.8 sigma of
-  // S on each axis, and the laser drift of 3.2.2, which grows from 0 at the first scan and is
-  // common to all later ones), but the per-scan jitter along x exceeds its reported share in both
-  // scenes (variance ratio about 2), i.e. C is somewhat too small along x; not asserted here
-  // until its cause (segment extraction jitter beyond the independent point noise of 6.18?) is
-  // found, see the closing note of issue 5.
+  // chi^2(3 (n - 1)) / (n - 1) independent of n_0, asserted too. Measured (Release): lab NEES
+  // 4.54 with per-scan 3.71, hall 1.94 with per-scan 2.51, per-scan band [2.27, 3.83]. The
+  // high total of the lab is mostly its common part (the first scan's error and the laser drift
+  // of 3.2.2, which grows from 0 at the first scan and is common to all later ones). The per-scan
+  // x jitter used to exceed C (variance ratio 2.0 lab, 3.5 hall; per-scan NEES 3.92 and 5.56):
+  // the angle warp of the free-running sampling clock (3.2.5) was taken at each segment's mean
+  // point, where it vanishes for the wall across the seam at the index pulse (sensor -x), which
+  // it really shifts along x by about kappa / 2 times its mean lateral extent; ScanNoise now
+  // averages it over the samples. Over simulator seeds 1 to 9 the lab's per-scan NEES is 2.8 to
+  // 3.7 and the hall's 2.1 to 2.6, below the band for 4 of the 9: its y and phi are reported
+  // conservatively (variance ratios 0.3 to 0.9).
   const auto [lo, hi] = SharedReferenceNeesBand(jb.n);
   std::printf("  BEST_MATCH NEES %.2f, 95%% band [%.2f, %.2f] (independent errors: [%.2f, %.2f]); "
               "per-scan NEES %.2f, band [%.2f, %.2f]\n",
@@ -264,6 +267,8 @@ TEST_P(StandingTest, BestMatchJitterIsSmallAndItsCovarianceConsistent) {
               ChiSquareQuantile(3.0 * (jb.n - 1), 1.959964) / (jb.n - 1));
   EXPECT_GE(jb.mean_nees, lo);
   EXPECT_LE(jb.mean_nees, hi);
+  EXPECT_GE(jb.centered_nees, ChiSquareQuantile(3.0 * (jb.n - 1), -1.959964) / (jb.n - 1));
+  EXPECT_LE(jb.centered_nees, ChiSquareQuantile(3.0 * (jb.n - 1), 1.959964) / (jb.n - 1));
   // Chaining accumulates: its reported uncertainty at the end is far larger (7.1 vs 7.3).
   EXPECT_GT(std::sqrt(jc.last_covariance(0, 0)), 3.0 * std::sqrt(jb.last_covariance(0, 0)));
   EXPECT_GT(std::sqrt(jc.last_covariance(2, 2)), 3.0 * std::sqrt(jb.last_covariance(2, 2)));
