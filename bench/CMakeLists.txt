@@ -19,3 +19,9 @@ add_executable(engine_bench engine_bench.cc)
 target_link_libraries(engine_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
 target_compile_definitions(engine_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 panoloc_set_warnings(engine_bench)
+
+# Batch throughput (scans/s) on the Intel log over a real loopback server, per mode (about 1 min).
+add_executable(batch_bench batch_bench.cc)
+target_link_libraries(batch_bench PRIVATE panoloc::server panoloc::client benchmark::benchmark)
+target_compile_definitions(batch_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+panoloc_set_warnings(batch_bench)

@@ -85,3 +85,11 @@ panoloc_add_test(client_test
 )
 target_compile_definitions(client_test PRIVATE PANOLOC_CLI="$<TARGET_FILE:panoloc>")
 add_dependencies(client_test panoloc)
+
+# The bounded load test of the service: 50 pose subscribers and 4 batch jobs for 30 s over a real
+# loopback server (also run under AddressSanitizer in CI).
+panoloc_add_test(load_test
+  SOURCES
+    server/load_test.cc
+  LIBS panoloc::server panoloc::client panoloc::hw
+)
