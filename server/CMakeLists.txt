@@ -1,4 +1,4 @@
-# The main job until the gRPC server lands: segment extraction on a recorded log.
+# Segment extraction on a recorded log, printed (a tool for inspecting logs).
 add_executable(panoloc-extract extract_main.cc)
 target_link_libraries(panoloc-extract PRIVATE panoloc::core panoloc::hw absl::flags
   absl::flags_parse absl::flags_usage absl::str_format)

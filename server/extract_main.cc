@@ -1,5 +1,5 @@
 // panoloc-extract: reads a CARMEN laser log and prints the line segments (4.4.1) and corners
-// (4.4.2) extracted from its scans. The first main job of panoloc; later the server demo.
+// (4.4.2) extracted from its scans, for inspecting logs.
 #include <cmath>
 #include <cstdio>
 #include <numbers>
