@@ -4,11 +4,13 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <iterator>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include "server/auth.h"
+#include "server/batch_runner.h"
 #include "server/core_backend.h"
 #include "tests/server/test_server.h"
 
@@ -102,6 +104,41 @@ TEST(SecurityTest, ReadOnlyTokenReadsButCannotWrite) {
             absl::StatusCode::kPermissionDenied);
   EXPECT_EQ(reader.client->Configure(v1::ConfigureRequest()).status().code(),
             absl::StatusCode::kPermissionDenied);
+}
+
+TEST(SecurityTest, BatchWritesNeedAReadWriteToken) {
+  std::unique_ptr<CoreBackend> backend = MakeBackend("batch");
+  ASSERT_NE(backend, nullptr);
+  BatchRunnerOptions batch_options;
+  batch_options.db_path = ::testing::TempDir() + "/panoloc_security_batch.db";
+  absl::StatusOr<std::unique_ptr<BatchRunner>> runner = BatchRunner::Create(batch_options);
+  ASSERT_TRUE(runner.ok()) << runner.status();
+  (*runner)->Start();
+  std::ifstream in(std::string(PANOLOC_SOURCE_DIR) + "/tests/data/intel-excerpt.log.gz",
+                   std::ios::binary);
+  const std::string log((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  v1::JobHeader header;
+  header.set_mode(v1::MODE_CHAINED);
+  int64_t id = -1;
+  {
+    TestServer writer(backend.get(), WithTokens(), WithToken(kWriteToken), runner->get());
+    absl::StatusOr<v1::Job> job = writer.client->SubmitLog(header, log, absl::Seconds(30));
+    ASSERT_TRUE(job.ok()) << job.status();
+    id = job->id();
+  }
+  TestServer reader(backend.get(), WithTokens(), WithToken(kReadToken), runner->get());
+  EXPECT_EQ(reader.client->SubmitLog(header, log, absl::Seconds(30)).status().code(),
+            absl::StatusCode::kPermissionDenied);
+  EXPECT_EQ(reader.client->CancelJob(id).status().code(), absl::StatusCode::kPermissionDenied);
+  EXPECT_TRUE(reader.client->GetJob(id).ok());
+  EXPECT_TRUE(reader.client->ListJobs().ok());
+  EXPECT_TRUE(reader.client
+                  ->StreamResults(id, 0, absl::Seconds(60),
+                                  [](const v1::PoseUpdate&) { return true; })
+                  .ok());
+  TestServer anonymous(backend.get(), WithTokens(), {}, runner->get());
+  EXPECT_EQ(anonymous.client->ListJobs().status().code(), absl::StatusCode::kUnauthenticated);
+  (*runner)->Stop();
 }
 
 TEST(SecurityTest, TlsServerTalksToATrustingClientOnly) {
