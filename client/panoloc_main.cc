@@ -24,6 +24,7 @@
 #include <optional>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/flags/flag.h"
@@ -113,6 +114,17 @@ int Status(Client& client) {
   }
   if (!s->last_error().empty()) std::printf("last error:  %s\n", s->last_error().c_str());
   return s->serving() ? 0 : 1;
+}
+
+// Opens the --tum and --jsonl files that are given.
+absl::Status OpenOutputs(std::ofstream& tum, std::ofstream& jsonl) {
+  for (auto [path, file] : {std::pair{absl::GetFlag(FLAGS_tum), &tum},
+                            std::pair{absl::GetFlag(FLAGS_jsonl), &jsonl}}) {
+    if (path.empty()) continue;
+    file->open(path);
+    if (!*file) return absl::UnavailableError("cannot write " + path);
+  }
+  return absl::OkStatus();
 }
 
 using panoloc::core::Pose2;
@@ -206,14 +218,7 @@ int PrintComparison(const TruthComparison& c) {
 
 int Poses(Client& client) {
   std::ofstream tum, jsonl;
-  if (const std::string p = absl::GetFlag(FLAGS_tum); !p.empty()) {
-    tum.open(p);
-    if (!tum) return Fail(absl::UnavailableError("cannot write " + p));
-  }
-  if (const std::string p = absl::GetFlag(FLAGS_jsonl); !p.empty()) {
-    jsonl.open(p);
-    if (!jsonl) return Fail(absl::UnavailableError("cannot write " + p));
-  }
+  if (absl::Status s = OpenOutputs(tum, jsonl); !s.ok()) return Fail(s);
   const int count = absl::GetFlag(FLAGS_count);
   const double duration_s = absl::GetFlag(FLAGS_duration);
   const bool quiet = absl::GetFlag(FLAGS_quiet);
@@ -534,14 +539,7 @@ void PrintJob(const v1::Job& job) {
 // done and every result was written.
 int WriteResults(Client& client, const v1::Job& job) {
   std::ofstream tum, jsonl;
-  if (const std::string p = absl::GetFlag(FLAGS_tum); !p.empty()) {
-    tum.open(p);
-    if (!tum) return Fail(absl::UnavailableError("cannot write " + p));
-  }
-  if (const std::string p = absl::GetFlag(FLAGS_jsonl); !p.empty()) {
-    jsonl.open(p);
-    if (!jsonl) return Fail(absl::UnavailableError("cannot write " + p));
-  }
+  if (absl::Status s = OpenOutputs(tum, jsonl); !s.ok()) return Fail(s);
   const double duration_s = absl::GetFlag(FLAGS_duration);
   const bool quiet = absl::GetFlag(FLAGS_quiet) || tum.is_open() || jsonl.is_open();
   int64_t received = 0;
