@@ -107,9 +107,11 @@ void BM_MatchScansExhaustive20x20(benchmark::State& state) {
 }
 BENCHMARK(BM_MatchScansExhaustive20x20)->Unit(benchmark::kMillisecond)->Iterations(1);
 
+// Argument: MatcherOptions::num_threads.
 void BM_MatchAgainst20References(benchmark::State& state) {
   const Fixture& f = GetFixture();
-  const core::MatcherOptions options;
+  core::MatcherOptions options;
+  options.num_threads = static_cast<int>(state.range(0));
   std::vector<const core::SegmentScan*> ptrs;
   for (const core::SegmentScan& r : f.refs) ptrs.push_back(&r);
   for (auto _ : state) {
@@ -124,7 +126,7 @@ void BM_MatchAgainst20References(benchmark::State& state) {
   }
   state.counters["complete_refs"] = complete;
 }
-BENCHMARK(BM_MatchAgainst20References)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_MatchAgainst20References)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace panoloc

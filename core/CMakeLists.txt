@@ -22,5 +22,6 @@ target_link_libraries(panoloc_core PUBLIC
   absl::strings
   absl::str_format
   absl::raw_logging_internal
+  Threads::Threads
 )
 panoloc_set_warnings(panoloc_core)

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -1013,6 +1014,10 @@ absl::Status Validate(const MatcherOptions& options) {
         absl::StrFormat("MatcherOptions.min_lock_angle_rad must be in [0, pi/2), got %g",
                         options.min_lock_angle_rad));
   }
+  if (options.num_threads < 1) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MatcherOptions.num_threads must be >= 1, got %d", options.num_threads));
+  }
   if (options.max_hypotheses < 1) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "MatcherOptions.max_hypotheses must be >= 1, got %d", options.max_hypotheses));
@@ -1093,17 +1098,34 @@ std::vector<RankedMatch> MatchAgainstReferences(const SegmentScan& test,
   // RankedMatch::complete). The floor never exceeds what the reference's own pruning
   // (rho times its best so far) would need, so it can only save work.
   const double rho = options.min_hypothesis_ratio;
-  std::vector<RankedMatch> ranked;
-  ranked.reserve(refs.size());
+  std::vector<RankedMatch> ranked(refs.size());
   const SegmentScan empty;
-  double best = 0.0;
-  for (size_t t = 0; t < refs.size(); ++t) {
-    RankedMatch r;
+  // Matches reference t with the floor of the running best `best` and raises it.
+  const auto match = [&](size_t t, double& best) {
+    RankedMatch& r = ranked[t];
     r.ref_index = static_cast<int>(t);
     FastMatcher matcher(test, refs[t] != nullptr ? *refs[t] : empty, options, rho * rho * best);
     r.result = matcher.Run();
     best = std::max(best, r.result.q_max());
-    ranked.push_back(std::move(r));
+  };
+  const size_t threads =
+      std::min(static_cast<size_t>(std::max(options.num_threads, 1)),
+               refs.size() > 1 ? refs.size() - 1 : size_t{1});
+  double best = 0.0;
+  if (threads <= 1) {
+    for (size_t t = 0; t < refs.size(); ++t) match(t, best);
+  } else {
+    match(0, best);
+    std::vector<double> bests(threads, best);
+    const auto share = [&](size_t k) {
+      for (size_t t = 1 + k; t < refs.size(); t += threads) match(t, bests[k]);
+    };
+    std::vector<std::thread> workers;
+    workers.reserve(threads - 1);
+    for (size_t k = 1; k < threads; ++k) workers.emplace_back(share, k);
+    share(0);
+    for (std::thread& w : workers) w.join();
+    for (double b : bests) best = std::max(best, b);
   }
   // B is now the exact best Q_max (its reference's best lock is above every floor). A reference
   // found below rho B has its true Q_max below rho B too: had it been >= rho B, its search would

@@ -81,6 +81,12 @@ struct MatcherOptions {
   std::optional<MatcherPrior> prior;
   // Relative localization (6.4)-(6.18) run on each reported P_opt.
   RelativeLocalizationOptions localization;
+  // MatchAgainstReferences: threads that match the references, >= 1 (MatchScans always runs on
+  // the calling thread). The ranking and every complete reference (all serious candidates, see
+  // RankedMatch) are the same for every value; only what is found of the incomplete ones, and
+  // whether a reference far below the best is complete, depends on it. 1: the calling thread
+  // alone.
+  int num_threads = 1;
 };
 
 absl::Status Validate(const MatcherOptions& options);
@@ -161,7 +167,10 @@ struct RankedMatch {
 // Matches `test` against every reference and ranks them by Q_max, best first (5.28); ties keep
 // the input order. Null entries are treated as empty scans. Work is shared across the set: a
 // reference that provably stays below min_hypothesis_ratio times the best one is not searched
-// to the end (`complete` = false); those rank after all complete ones, by what was found.
+// to the end (`complete` = false); those rank after all complete ones, by what was found. Put
+// the likeliest reference first: the others are pruned against it. With num_threads > 1 the
+// first reference is matched alone, then thread t takes references 1 + t, 1 + t + T, ... in
+// order, each with its own running best, so the result does not depend on the scheduling.
 std::vector<RankedMatch> MatchAgainstReferences(const SegmentScan& test,
                                                 std::span<const SegmentScan* const> refs,
                                                 const MatcherOptions& options);

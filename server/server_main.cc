@@ -37,6 +37,9 @@ ABSL_FLAG(double, start_delay, 0.0,
           "seconds between listening and starting the scanner, so that clients can subscribe "
           "before the first scan (demos, recordings)");
 ABSL_FLAG(int, batch_workers, 2, "worker threads for batch jobs (BatchService)");
+ABSL_FLAG(int, match_threads, 2,
+          "threads that match one scan against its references (live engine, Relocalize); "
+          "batch jobs use one each");
 ABSL_FLAG(std::string, tls_cert, "", "TLS: server certificate chain (PEM)");
 ABSL_FLAG(std::string, tls_key, "", "TLS: server private key (PEM)");
 ABSL_FLAG(std::string, tls_client_ca, "", "TLS: CA of required client certificates (PEM)");
@@ -79,6 +82,10 @@ int main(int argc, char** argv) {
   server::CoreBackendOptions options;
   options.db_path = absl::GetFlag(FLAGS_db);
   options.engine.mode = *mode;
+  const int match_threads = absl::GetFlag(FLAGS_match_threads);
+  if (match_threads < 1) return Fail("--match_threads must be >= 1");
+  options.engine.matcher.num_threads = match_threads;
+  options.relocalization.matcher.num_threads = match_threads;
   options.map_name = absl::GetFlag(FLAGS_map);
   absl::StatusOr<std::unique_ptr<server::CoreBackend>> backend =
       server::CoreBackend::Create(options, std::move(*scanner));
@@ -87,6 +94,7 @@ int main(int argc, char** argv) {
   server::BatchRunnerOptions batch_options;
   batch_options.db_path = options.db_path;
   batch_options.engine = options.engine;
+  batch_options.engine.matcher.num_threads = 1;  // the workers already run side by side
   batch_options.extractor = options.extractor;
   batch_options.num_workers = absl::GetFlag(FLAGS_batch_workers);
   absl::StatusOr<std::unique_ptr<server::BatchRunner>> batch =

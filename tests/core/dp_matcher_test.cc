@@ -605,8 +605,16 @@ TEST(DpMatcherTest, MatchAgainstReferencesRanksTheNearestPlaceFirst) {
 // MatchAgainstReferences shares a pruning floor across the set (dp_matcher.h): every reference
 // within min_hypothesis_ratio of the best must come out exactly as MatchScans gives it (hence as
 // the exhaustive matcher), and a reference flagged incomplete must really lie below the ratio.
-TEST(DpMatcherTest, MatchAgainstReferencesIsExactForEveryReferenceWithinTheRatioOfTheBest) {
-  const MatcherOptions options;
+// With several threads (the first reference alone, then the others shared out, each thread with
+// its own running best) the same must hold and the ranking of the complete references must be
+// that of one thread.
+class MatchAgainstReferencesTest : public ::testing::TestWithParam<int> {};
+
+TEST_P(MatchAgainstReferencesTest, ExactForEveryReferenceWithinTheRatioOfTheBest) {
+  MatcherOptions options;
+  options.num_threads = GetParam();
+  MatcherOptions one_thread = options;
+  one_thread.num_threads = 1;
   int incomplete = 0;
   for (uint64_t seed = 1; seed <= 40; ++seed) {
     const RandomCase c = MakeRandomCase(seed, 9);
@@ -620,6 +628,12 @@ TEST(DpMatcherTest, MatchAgainstReferencesIsExactForEveryReferenceWithinTheRatio
     const std::vector<RankedMatch> ranked = MatchAgainstReferences(c.test, ptrs, options);
     ASSERT_EQ(ranked.size(), refs.size());
     const double best = ranked.front().q_max();
+    const std::vector<RankedMatch> sequential = MatchAgainstReferences(c.test, ptrs, one_thread);
+    for (size_t r = 0; r < ranked.size() && sequential[r].complete; ++r) {
+      ASSERT_TRUE(ranked[r].complete) << "seed " << seed << " rank " << r;
+      EXPECT_EQ(ranked[r].ref_index, sequential[r].ref_index) << "seed " << seed << " rank " << r;
+      EXPECT_EQ(ranked[r].q_max(), sequential[r].q_max()) << "seed " << seed << " rank " << r;
+    }
     for (size_t r = 0; r < ranked.size(); ++r) {
       const RankedMatch& rm = ranked[r];
       const MatchResult alone = MatchScans(c.test, refs[rm.ref_index], options);
@@ -645,6 +659,11 @@ TEST(DpMatcherTest, MatchAgainstReferencesIsExactForEveryReferenceWithinTheRatio
   EXPECT_GT(incomplete, 0);  // the floor did cut some searches short
 }
 
+INSTANTIATE_TEST_SUITE_P(Threads, MatchAgainstReferencesTest, ::testing::Values(1, 2, 3),
+                         [](const ::testing::TestParamInfo<int>& info) {
+                           return absl::StrCat(info.param, "Threads");
+                         });
+
 TEST(DpMatcherTest, DefaultOptionsArePinnedAndValid) {
   const MatcherOptions options;
   EXPECT_TRUE(Validate(options).ok());
@@ -656,6 +675,10 @@ TEST(DpMatcherTest, DefaultOptionsArePinnedAndValid) {
   EXPECT_DOUBLE_EQ(options.distinct_translation_m, 0.25);
   EXPECT_DOUBLE_EQ(options.distinct_rotation_rad, 10.0 * kDeg);
   EXPECT_FALSE(options.prior.has_value());
+  EXPECT_EQ(options.num_threads, 1);
+  MatcherOptions no_threads;
+  no_threads.num_threads = 0;
+  EXPECT_EQ(Validate(no_threads).code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(options.similarity.measure, SimilarityMeasure::kStatistical);
   EXPECT_NEAR(MatcherPrior{}.gate_chi2, 11.345, 1e-3);
 }
