@@ -245,6 +245,12 @@ EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode) 
   if (sensor.IsPanoramic()) return options;
   options.min_similarity = 0.2;
   options.recognition_similarity = 0.3;
+  // No rejoining of other frames: with a 180 degree view a place is recognized without an
+  // estimate too unreliably. Measured on the Radish logs (engine_real_logs_test): of the frame
+  // switches by global relocalization after being lost, 7 of 12 (intel) and 3 of 4 (ACES) land
+  // more than 0.5 m / 5 degrees from the truth, and rejoining at 0.7 adds 21 switches on intel
+  // of which 4 are wrong, while it lowers the number of frames only from 240 to 216.
+  options.rejoin_similarity = 1.0;
   options.new_node_similarity = 0.4;
   options.matcher.localization.min_pairs = 3;
   options.motion_gate_chi2 = 11.344866730144373;  // 99 % of chi^2(3)
@@ -271,6 +277,9 @@ absl::Status Validate(const EngineOptions& o) {
   }
   if (!(o.recognition_similarity > 0.0 && o.recognition_similarity <= 1.0)) {
     return absl::InvalidArgumentError("recognition_similarity must be in (0, 1]");
+  }
+  if (!(o.rejoin_similarity > 0.0 && o.rejoin_similarity <= 1.0)) {
+    return absl::InvalidArgumentError("rejoin_similarity must be in (0, 1]");
   }
   if (!(o.max_frame_sigma_m > 0.0)) {
     return absl::InvalidArgumentError("max_frame_sigma_m must be > 0");
@@ -423,6 +432,79 @@ absl::Status Engine::Link(NodeId from, NodeId to, bool topological, PoseEstimate
   return absl::OkStatus();
 }
 
+std::optional<PoseHypothesis> Engine::Rejoin(const SegmentScan& scan, FrameId skip_frame,
+                                             const std::vector<NodeId>& tried,
+                                             bool older_only) const {
+  if (options_.rejoin_similarity >= 1.0) return std::nullopt;  // off
+  std::vector<NodeId> ids;
+  std::vector<const SegmentScan*> ref_scans;
+  for (NodeId id : map_.NodeIds()) {
+    const Node& node = *map_.FindNode(id);
+    if (node.frame == skip_frame || (older_only && node.frame >= frame_) ||
+        std::find(tried.begin(), tried.end(), id) != tried.end()) {
+      continue;
+    }
+    ids.push_back(id);
+    ref_scans.push_back(&node.scan);
+  }
+  if (ids.empty()) return std::nullopt;
+  const MatcherOptions& mo = options_.matcher;
+  std::vector<PoseHypothesis> found;
+  for (const RankedMatch& r : MatchAgainstReferences(scan, ref_scans, mo)) {
+    const Node& node = *map_.FindNode(ids[r.ref_index]);
+    for (const MatchHypothesis& h : r.result.hypotheses) {
+      PoseHypothesis p =
+          MakeHypothesis(node, scan, h, ScanNoise(options_, scan, node.scan, h.pairs));
+      if (p.status != LocalizationStatus::kFailed) found.push_back(p);
+    }
+  }
+  if (found.empty()) return std::nullopt;
+  std::stable_sort(found.begin(), found.end(),
+                   [](const PoseHypothesis& a, const PoseHypothesis& b) { return a.q > b.q; });
+  const PoseHypothesis& best = found.front();
+  if (best.status != LocalizationStatus::kComplete ||
+      best.similarity < options_.rejoin_similarity) {
+    return std::nullopt;
+  }
+  // A near-equal match at another place (5.1.2) makes the recognition unsafe: without a common
+  // frame there is no estimate to decide between them.
+  for (size_t i = 1; i < found.size() && found[i].q >= mo.ambiguity_ratio * best.q; ++i) {
+    if (Distinct(found[i], best, mo)) return std::nullopt;
+  }
+  return best;
+}
+
+absl::Status Engine::AdoptRejoined(const SegmentScan& scan, const std::optional<Scan>& raw,
+                                   const PoseHypothesis& place, PoseEstimate& estimate) {
+  const NodeId previous = last_node_;
+  frame_ = place.frame;
+  pose_ = {place.pose, place.covariance};
+  have_pose_ = true;
+  last_status_ = PoseStatus::kComplete;
+  // The edge from the previous node crosses frames (or the stretch without complete
+  // localization): topological, with the directive of Link.
+  if (absl::Status s = Link(previous, place.node, /*topological=*/true, estimate); !s.ok()) {
+    return s;
+  }
+  lost_complete_ = false;
+  last_node_ = place.node;
+  estimate.status = PoseStatus::kComplete;
+  estimate.frame = place.frame;
+  estimate.node = place.node;
+  estimate.pose = place.pose;
+  estimate.covariance = place.covariance;
+  estimate.q = place.q;
+  estimate.ambiguous = false;
+  if (place.similarity < options_.new_node_similarity) {
+    // Recognized, but the view has changed enough for a node of its own.
+    absl::StatusOr<NodeId> id = AddNodeHere(scan, raw, /*new_frame=*/false, estimate);
+    if (!id.ok()) return id.status();
+    if (absl::Status s = Link(place.node, *id, false, estimate); !s.ok()) return s;
+    last_node_ = *id;
+  }
+  return absl::OkStatus();
+}
+
 absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
                                              const std::optional<Scan>& raw,
                                              const std::optional<Pose2>& odometry) {
@@ -549,6 +631,14 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
       estimate.covariance = pose_.covariance;
     }
     if (options_.mode == EngineMode::kMapping && node_worthy) {
+      // Not among the current frame's references; perhaps elsewhere in the map (6.4.2, case 1).
+      // Without an estimate every node was a reference already.
+      if (have_pose_) {
+        if (const std::optional<PoseHypothesis> place = Rejoin(scan, kNoFrame, refs)) {
+          if (absl::Status s = AdoptRejoined(scan, raw, *place, estimate); !s.ok()) return s;
+          return estimate;
+        }
+      }
       // An unrecognized place: a new initial node and coordinate system (6.4.2, case 2), linked
       // to the previous node.
       const NodeId previous = last_node_;
@@ -667,7 +757,14 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
     if (MaxTranslationSigma(c.covariance) > options_.max_frame_sigma_m ||
         (lost_complete_ && c.similarity < options_.recognition_similarity)) {
       // Complete again, but with the uncertainty accumulated outside the frame's catchment area
-      // (the corridor of 7.4): complete localization is re-established in a new frame.
+      // (the corridor of 7.4): complete localization is re-established in another frame, one
+      // that already maps this place if there is one, else a new one.
+      const std::optional<PoseHypothesis> place =
+          node_worthy ? Rejoin(scan, frame_, {}) : std::nullopt;
+      if (place.has_value()) {
+        if (absl::Status s = AdoptRejoined(scan, raw, *place, estimate); !s.ok()) return s;
+        return estimate;
+      }
       if (node_worthy) {
         const NodeId previous = last_node_;
         absl::StatusOr<NodeId> id = AddNodeHere(scan, raw, /*new_frame=*/true, estimate);
@@ -691,6 +788,14 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
               : std::numeric_limits<double>::infinity();
       if (node_worthy && (c.similarity < options_.new_node_similarity ||
                           distance > options_.new_node_distance_m)) {
+        // A node is due here; if another frame already maps this place (a frame opened after a
+        // corridor leads back into mapped rooms), continue there instead.
+        // Only older frames, so that two frames mapping the same rooms do not take turns.
+        if (const std::optional<PoseHypothesis> place =
+                Rejoin(scan, frame_, {}, /*older_only=*/true)) {
+          if (absl::Status s = AdoptRejoined(scan, raw, *place, estimate); !s.ok()) return s;
+          return estimate;
+        }
         absl::StatusOr<NodeId> id = AddNodeHere(scan, raw, /*new_frame=*/false, estimate);
         if (!id.ok()) return id.status();
         if (absl::Status s = Link(c.node, *id, false, estimate); !s.ok()) return s;

@@ -59,6 +59,16 @@ struct EngineOptions {
   // is at least this (6.4.2, case 1: "a satisfying similarity measure"); otherwise the
   // catchment area of the frame has been left and a new frame is started (case 2), in (0, 1].
   double recognition_similarity = 0.7;
+  // kMapping: before a new frame is started (a place not recognized among the references of the
+  // current frame, or its catchment area left), the scan is matched against the nodes of the
+  // other frames (and, for an unrecognized place, the rest of the current one). A complete,
+  // unambiguous match with a normalised similarity of at least this is a place already in the
+  // map (6.4.2, case 1): the engine localizes to that node and continues in its frame instead of
+  // opening a new one, so a building revisited after a corridor does not fragment into ever more
+  // coordinate systems, in (0, 1]. 1 turns this off. The same search is made when a node is
+  // due in the current frame, so that a frame opened after a corridor that leads back into
+  // mapped rooms is left for the one that maps them.
+  double rejoin_similarity = 0.7;
   // Scans with fewer segments are not made into nodes, >= 2.
   int min_segments_for_node = 3;
   // Errors common to all points of one scan, which the segment statistics of (6.4)-(6.18)
@@ -188,6 +198,15 @@ class Engine {
   absl::StatusOr<NodeId> AddNodeHere(const SegmentScan& scan, const std::optional<Scan>& raw,
                                      bool new_frame, PoseEstimate& estimate);
   absl::Status Link(NodeId from, NodeId to, bool topological, PoseEstimate& estimate);
+  // kMapping, instead of a new frame (see rejoin_similarity): the scan against the map's nodes
+  // outside `skip_frame` and outside `tried` (with `older_only`, only frames older than the
+  // current one); the recognized place, if any.
+  std::optional<PoseHypothesis> Rejoin(const SegmentScan& scan, FrameId skip_frame,
+                                       const std::vector<NodeId>& tried,
+                                       bool older_only = false) const;
+  // Continues in the frame of `place` (from Rejoin), linked from the previous node.
+  absl::Status AdoptRejoined(const SegmentScan& scan, const std::optional<Scan>& raw,
+                             const PoseHypothesis& place, PoseEstimate& estimate);
 
   EngineOptions options_;
   GraphMap map_;

@@ -21,6 +21,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <map>
 #include <ostream>
 #include <string>
 #include <vector>
@@ -37,6 +38,9 @@ namespace {
 constexpr double kDeg = 3.141592653589793 / 180.0;
 constexpr double kKeyframeDistanceM = 0.25;
 constexpr double kKeyframeAngleRad = 10.0 * kDeg;
+// A rejoin is wrong when the pose relative to the matched node misses the reference by more.
+constexpr double kRejoinToleranceM = 0.5;
+constexpr double kRejoinToleranceRad = 5.0 * kDeg;
 
 // Bounds per log, from what was measured with SickMappingOptions (Release; printed by each
 // test, and in the closing note of issue 5) with a margin of about 1.5: they catch a regression
@@ -120,17 +124,22 @@ struct Evaluation {
   int pairs = 0;          // consecutive keyframe pairs
   int new_frame_pairs = 0;  // the second keyframe started or switched coordinate system
   std::vector<double> translation_errors_m, rotation_errors_rad;
+  // Switches to a frame that already existed (rejoining a mapped place, EngineOptions::
+  // rejoin_similarity, or a global relocalization), and those whose pose relative to the matched
+  // node disagrees with the reference by more than kRejoinTolerance*.
+  int rejoins = 0, wrong_rejoins = 0;
 
   void Print(const std::string& name) const {
     std::printf(
         "%s: %d scans, %d keyframes (%d complete, %d partial, %d lost), %d nodes, %d frames; "
         "%zu of %d keyframe pairs evaluated (%d across frames); translation error mean %.4f m, "
-        "p95 %.4f m, max %.4f m; rotation error mean %.3f deg, p95 %.3f deg, max %.3f deg\n",
+        "p95 %.4f m, max %.4f m; rotation error mean %.3f deg, p95 %.3f deg, max %.3f deg; "
+        "%d rejoins of existing frames, %d wrong\n",
         name.c_str(), scans, keyframes, complete, partial, lost, nodes, frames,
         translation_errors_m.size(), pairs, new_frame_pairs, Mean(translation_errors_m),
         Percentile(translation_errors_m, 0.95), Percentile(translation_errors_m, 1.0),
         Mean(rotation_errors_rad) / kDeg, Percentile(rotation_errors_rad, 0.95) / kDeg,
-        Percentile(rotation_errors_rad, 1.0) / kDeg);
+        Percentile(rotation_errors_rad, 1.0) / kDeg, rejoins, wrong_rejoins);
   }
 };
 
@@ -162,6 +171,7 @@ Evaluation RunMapping(const LogKeyframes& log) {
   if (!engine.ok()) return ev;
   const bool verbose = std::getenv("PANOLOC_REAL_LOG_VERBOSE") != nullptr;
   std::optional<PoseEstimate> previous;
+  std::map<NodeId, size_t> keyframe_of_node;
   for (size_t k = 0; k < log.keyframes.size(); ++k) {
     const Keyframe& kf = log.keyframes[k];
     absl::StatusOr<PoseEstimate> e = engine->Process(kf.segments);
@@ -177,6 +187,26 @@ Evaluation RunMapping(const LogKeyframes& log) {
       case PoseStatus::kLost:
         ++ev.lost;
         break;
+    }
+    if (e->new_node.has_value()) keyframe_of_node[*e->new_node] = k;
+    if (k > 0 && e->status == PoseStatus::kComplete && !e->new_frame.has_value() &&
+        e->frame != previous->frame && keyframe_of_node.contains(e->node)) {
+      // Against the node's own keyframe: X_node^-1 X_k against the references.
+      ++ev.rejoins;
+      const Node& node = *engine->map().FindNode(e->node);
+      const Pose2 d_est = Pose2::Between(node.pose, e->pose);
+      const Pose2 d_ref =
+          Pose2::Between(log.keyframes[keyframe_of_node[e->node]].reference, kf.reference);
+      const Pose2 err = d_ref.inverse() * d_est;
+      const bool wrong = err.translation().norm() > kRejoinToleranceM ||
+                         std::abs(err.phi()) > kRejoinToleranceRad;
+      if (wrong) ++ev.wrong_rejoins;
+      if (verbose) {
+        std::printf("  kf %4zu rejoins node %lld (kf %zu): err %.3f m %.2f deg%s\n", k,
+                    static_cast<long long>(e->node),
+                    keyframe_of_node[e->node], err.translation().norm(),
+                    std::abs(err.phi()) / kDeg, wrong ? " WRONG" : "");
+      }
     }
     if (k > 0) {
       ++ev.pairs;

@@ -45,16 +45,18 @@ struct Step {
   Pose2 odometry;
 };
 
-// Simulates a built-in scenario once (seeded, deterministic) and caches its segment scans.
-const std::vector<Step>& Replay(const std::string& name) {
+// Simulates a built-in scenario once (seeded, deterministic) and caches its segment scans;
+// `path_text`, if given, drives another path through the scenario's world.
+const std::vector<Step>& Replay(const std::string& name, const std::string& path_text = "") {
   static auto* cache = new std::map<std::string, std::vector<Step>>();
-  if (auto it = cache->find(name); it != cache->end()) return it->second;
-  std::vector<Step>& steps = (*cache)[name];
+  const std::string key = name + "\n" + path_text;
+  if (auto it = cache->find(key); it != cache->end()) return it->second;
+  std::vector<Step>& steps = (*cache)[key];
   absl::StatusOr<hw::ScenarioSpec> spec = hw::BuiltinScenario(name);
   EXPECT_TRUE(spec.ok()) << spec.status();
   if (!spec.ok()) return steps;
   absl::StatusOr<hw::Scene> scene = hw::ParseWorld(spec->world_text);
-  absl::StatusOr<hw::Path> path = hw::ParsePath(spec->path_text);
+  absl::StatusOr<hw::Path> path = hw::ParsePath(path_text.empty() ? spec->path_text : path_text);
   EXPECT_TRUE(scene.ok() && path.ok());
   if (!scene.ok() || !path.ok()) return steps;
   absl::StatusOr<hw::Drive> drive = hw::SimulateDrive(*path, {});
@@ -437,6 +439,66 @@ TEST(CorridorTest, PartialThenNewCoordinateSystem) {
     }
   }
   EXPECT_EQ(topological, mapping.map.num_frames() - 1) << mapping.map.DebugString();
+}
+
+// 6.4.2, case 1, after 7.4: driving the corridor there and back. On the way out the corridor
+// yields PARTIAL and a new frame at its end; on the way back, when complete localization returns
+// near the start, the place is already mapped in the first frame: the engine rejoins it
+// (EngineOptions::rejoin_similarity) instead of opening yet another coordinate system, and the
+// pose it reports there agrees with the truth in that frame.
+TEST(CorridorTest, ReturnRejoinsTheFirstCoordinateSystem) {
+  constexpr char kThereAndBack[] = R"(start 1.5 1.25 0
+speed 0.5 45
+scan 2
+scan_interval 2
+forward 13.5
+turn 2
+forward 15
+turn 180
+forward 15
+turn -2
+forward 13.5
+scan_interval 0
+scan 2
+)";
+  const std::vector<Step>& steps = Replay("corridor_drive", kThereAndBack);
+  ASSERT_GE(steps.size(), 20u);
+  const EngineRun mapping = RunEngine(steps, Mode(EngineMode::kMapping));
+  ASSERT_EQ(mapping.estimates.size(), steps.size());
+  EngineOptions no_rejoin = Mode(EngineMode::kMapping);
+  no_rejoin.rejoin_similarity = 1.0;
+  const EngineRun fragmented = RunEngine(steps, no_rejoin);
+  int rejoined_at = -1;
+  for (size_t k = 1; k < steps.size(); ++k) {
+    const PoseEstimate& e = mapping.estimates[k];
+    if (e.status == PoseStatus::kComplete && e.frame == 0 &&
+        mapping.estimates[k - 1].frame != 0 && rejoined_at < 0) {
+      rejoined_at = static_cast<int>(k);
+    }
+  }
+  std::printf("corridor there and back (%zu scans): with rejoining %d frames, %d nodes, "
+              "frame 0 rejoined at scan %d; without %d frames, %d nodes, ends in frame %lld\n",
+              steps.size(), mapping.map.num_frames(), mapping.map.num_nodes(), rejoined_at,
+              fragmented.map.num_frames(), fragmented.map.num_nodes(),
+              static_cast<long long>(fragmented.estimates.back().frame));
+  ASSERT_GT(rejoined_at, 0) << "the first frame was never rejoined";
+  // Without rejoining the start room is mapped a second time in the last frame.
+  EXPECT_NE(fragmented.estimates.back().frame, 0);
+  EXPECT_EQ(mapping.estimates.back().frame, 0);
+  EXPECT_LT(mapping.map.num_nodes(), fragmented.map.num_nodes());
+  // Frame 0 is the first scan's frame, so its poses are comparable with the truth directly.
+  const PoseEstimate& e = mapping.estimates[rejoined_at];
+  const Eigen::Vector3d err = Error(e.pose, steps[rejoined_at].truth);
+  std::printf("  rejoined at truth x %.2f: error %.4f m, %.3f deg\n",
+              steps[rejoined_at].truth.x(), err.head<2>().norm(), std::abs(err.z()) / kDeg);
+  EXPECT_LT(err.head<2>().norm(), 0.05);
+  EXPECT_LT(std::abs(err.z()), 1.0 * kDeg);
+  // From there on every complete scan in frame 0 stays with the truth.
+  for (size_t k = rejoined_at; k < steps.size(); ++k) {
+    const PoseEstimate& ek = mapping.estimates[k];
+    if (ek.status != PoseStatus::kComplete || ek.frame != 0) continue;
+    EXPECT_LT(Error(ek.pose, steps[k].truth).head<2>().norm(), 0.05) << k;
+  }
 }
 
 // A map built in MAPPING, saved to a real SQLite file, reopened and used in LOCALIZE_ONLY.

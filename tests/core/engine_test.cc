@@ -51,6 +51,7 @@ TEST(EngineOptionsTest, DefaultsArePinnedAndValid) {
   EXPECT_EQ(o.new_node_distance_m, 1.5);
   EXPECT_EQ(o.max_frame_sigma_m, 0.5);
   EXPECT_EQ(o.recognition_similarity, 0.7);
+  EXPECT_EQ(o.rejoin_similarity, 0.7);
   EXPECT_EQ(o.equal_match_ratio, 0.9);
   EXPECT_NEAR(o.scan_angle_offset_sigma_steps, 1.0 / std::sqrt(12.0), 1e-12);
   EXPECT_EQ(o.scan_range_drift_sigma_m, 0.0005);
@@ -66,6 +67,11 @@ TEST(EngineOptionsTest, DefaultsArePinnedAndValid) {
     EXPECT_FALSE(Validate(bad).ok());
     bad = o;
     bad.scan_range_drift_sigma_m = -1.0;
+    EXPECT_FALSE(Validate(bad).ok());
+    bad = o;
+    bad.rejoin_similarity = 0.0;
+    EXPECT_FALSE(Validate(bad).ok());
+    bad.rejoin_similarity = 1.5;
     EXPECT_FALSE(Validate(bad).ok());
   }
   o.max_references = 0;
