@@ -136,6 +136,20 @@ void CoreBackend::ProcessReading(hw::ScanReading reading, absl::Time arrival) {
   {
     absl::MutexLock lock(&engine_mu_);
     if (!engine_.has_value()) return;
+    if (!engine_->sensor_checked) {
+      // The first scan of this engine shows the sensor; a narrow one gets its own thresholds.
+      engine_->sensor_checked = true;
+      const core::SensorInfo& sensor = reading.scan.sensor();
+      if (options_.adapt_to_sensor && !sensor.IsPanoramic()) {
+        absl::StatusOr<core::Engine> adapted = core::Engine::Create(
+            EngineOptionsFor(engine_->mode, &sensor), engine_->engine.map());
+        if (!adapted.ok()) {
+          SetError(absl::StrCat("engine: ", adapted.status().message()));
+          return;
+        }
+        engine_->engine = *std::move(adapted);
+      }
+    }
     absl::StatusOr<core::PoseEstimate> estimate =
         engine_->engine.Process(*segments, std::optional<core::Scan>(reading.scan));
     if (!estimate.ok()) {
@@ -221,10 +235,22 @@ BackendStatus CoreBackend::GetStatus() {
   return status;
 }
 
+core::EngineOptions CoreBackend::EngineOptionsFor(core::EngineMode mode,
+                                                  const core::SensorInfo* sensor) const {
+  core::EngineOptions options = options_.engine;
+  if (options_.adapt_to_sensor && sensor != nullptr && !sensor->IsPanoramic()) {
+    options = core::EngineOptionsForSensor(*sensor, mode);
+    options.use_odometry = options_.engine.use_odometry;
+    options.keep_raw_scans = options_.engine.keep_raw_scans;
+    options.matcher.num_threads = options_.engine.matcher.num_threads;
+  }
+  options.mode = mode;
+  return options;
+}
+
 absl::StatusOr<CoreBackend::EngineState> CoreBackend::MakeEngine(core::EngineMode mode,
                                                                  const std::string& map_name) {
-  core::EngineOptions engine_options = options_.engine;
-  engine_options.mode = mode;
+  const core::EngineOptions engine_options = EngineOptionsFor(mode, nullptr);
   core::GraphMap map;
   std::optional<storage::MapId> persist_to;
   if (mode == core::EngineMode::kLocalizeOnly && map_name.empty()) {
@@ -246,7 +272,7 @@ absl::StatusOr<CoreBackend::EngineState> CoreBackend::MakeEngine(core::EngineMod
   }
   absl::StatusOr<core::Engine> engine = core::Engine::Create(engine_options, std::move(map));
   if (!engine.ok()) return engine.status();
-  return EngineState{std::move(*engine), mode, map_name, persist_to};
+  return EngineState{std::move(*engine), mode, map_name, persist_to, false};
 }
 
 absl::Status CoreBackend::SetMode(core::EngineMode mode, const std::string& map_name) {
@@ -289,6 +315,13 @@ absl::StatusOr<core::RelocalizationResult> CoreBackend::Relocalize(const Relocal
   }
   core::RelocalizationOptions options = options_.relocalization;
   options.max_hypotheses = std::max(1, query.max_hypotheses);
+  if (options_.adapt_to_sensor && !segments.sensor.IsPanoramic()) {
+    // The thresholds of a narrow scanner's engine (core::EngineOptionsForSensor).
+    const core::EngineOptions narrow =
+        EngineOptionsFor(core::EngineMode::kLocalizeOnly, &segments.sensor);
+    options.min_similarity = narrow.min_similarity;
+    options.matcher.localization = narrow.matcher.localization;
+  }
   core::RelocalizationResult result = core::Relocalize(segments, map, options);
   if (query.prior.has_value()) FilterByPrior(*query.prior, result);
   return result;

@@ -32,6 +32,12 @@ struct CoreBackendOptions {
   std::string map_name;
   // How long the pipeline waits for one scan before it checks for a stop, > 0.
   absl::Duration scan_timeout = absl::Milliseconds(100);
+  // A scanner with a limited field of view (the 180 degree SICK of a replayed CARMEN log) gets
+  // the thresholds of core::EngineOptionsForSensor instead of `engine`'s panoramic ones: the
+  // engine is adapted when the first scan after a mode change shows the sensor; Relocalize
+  // adapts to the query scan's sensor in the same way. `engine`'s mode, odometry switch, raw
+  // scan keeping and matcher threads are kept. As BatchRunnerOptions::adapt_to_sensor.
+  bool adapt_to_sensor = true;
 };
 
 // The real Backend: owns the scanner (optional), the pipeline thread (scanner -> segment
@@ -76,7 +82,11 @@ class CoreBackend final : public Backend {
     core::EngineMode mode;
     std::string map_name;
     std::optional<storage::MapId> persist_to;  // kMapping with a named map
+    bool sensor_checked = false;  // the options were checked against the scanner's sensor
   };
+  // options_.engine for `mode`, adapted to `sensor` (see CoreBackendOptions::adapt_to_sensor).
+  core::EngineOptions EngineOptionsFor(core::EngineMode mode,
+                                       const core::SensorInfo* sensor) const;
 
   CoreBackend(CoreBackendOptions options, std::unique_ptr<hw::Scanner> scanner,
               std::unique_ptr<storage::MapStore> store);

@@ -119,6 +119,59 @@ TEST(EndToEndTest, StreamsPosesFromTheSimulatedPipeline) {
   backend->Stop();
 }
 
+// A replayed CARMEN log (a 180 degree SICK) in MAPPING: the live engine adapts its thresholds
+// to the narrow sensor (CoreBackendOptions::adapt_to_sensor), as batch jobs do, so the real
+// Intel excerpt maps with most scans localized (measured: 51 of 60 complete, 14 frames; with
+// the panoramic thresholds 42 complete).
+TEST(EndToEndTest, ReplayedSickLogMapsWithTheNarrowSensorPreset) {
+  const auto run = [](bool adapt, const std::string& db) {
+    ScannerSpecOptions scanner_options;
+    scanner_options.real_time = false;
+    absl::StatusOr<std::unique_ptr<hw::Scanner>> scanner = MakeScanner(
+        std::string("replay:") + PANOLOC_SOURCE_DIR + "/tests/data/intel-excerpt.log.gz",
+        scanner_options);
+    EXPECT_TRUE(scanner.ok()) << scanner.status();
+    CoreBackendOptions options;
+    options.db_path = db;
+    options.engine.mode = core::EngineMode::kMapping;
+    options.map_name = "intel";
+    options.adapt_to_sensor = adapt;
+    absl::StatusOr<std::unique_ptr<CoreBackend>> backend =
+        CoreBackend::Create(options, std::move(*scanner));
+    EXPECT_TRUE(backend.ok()) << backend.status();
+    std::pair<int, int64_t> complete_and_frames{0, 0};
+    if (!backend.ok()) return complete_and_frames;
+    TestServer server(backend->get());
+    PoseCollector collector(server.client.get(), 60);
+    WaitForSubscribers(**backend, 1);
+    EXPECT_TRUE((*backend)->Start().ok());
+    const std::vector<v1::PoseUpdate> poses = collector.Join();
+    EXPECT_EQ(poses.size(), 60u);
+    for (const v1::PoseUpdate& p : poses) {
+      complete_and_frames.first += p.status() == v1::POSE_STATUS_COMPLETE ? 1 : 0;
+    }
+    absl::StatusOr<v1::MapInfo> info = server.client->GetMap("intel");
+    EXPECT_TRUE(info.ok()) << info.status();
+    if (info.ok()) complete_and_frames.second = info->num_frames();
+    server.server->Shutdown();
+    (*backend)->Stop();
+    return complete_and_frames;
+  };
+  const std::string db = TempDb();
+  const std::string db_panoramic = db + ".panoramic.db";
+  for (const char* suffix : {"", "-wal", "-shm"}) std::remove((db_panoramic + suffix).c_str());
+  const auto [complete, frames] = run(true, db);
+  const auto [complete_panoramic, frames_panoramic] = run(false, db_panoramic);
+  std::printf("replayed intel excerpt, live MAPPING: adapted %d of 60 complete, %lld frames; "
+              "panoramic thresholds %d complete, %lld frames\n",
+              complete, static_cast<long long>(frames), complete_panoramic,
+              static_cast<long long>(frames_panoramic));
+  // The engine on the same 60 scans (engine_real_logs_test): 50 complete, 14 frames.
+  EXPECT_GE(complete, 45);
+  EXPECT_LE(frames, 20);
+  EXPECT_GT(complete, complete_panoramic);
+}
+
 TEST(EndToEndTest, MapsIntoSqliteAndRelocalizesAgainstTheStoredMap) {
   const std::string db = TempDb();
   std::unique_ptr<CoreBackend> backend = MakeBackend(db, core::EngineMode::kMapping, "lab");
