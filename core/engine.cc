@@ -237,6 +237,26 @@ bool Distinct(const PoseHypothesis& a, const PoseHypothesis& b, const MatcherOpt
          std::abs(NormalizeAngle(a.pose.phi() - b.pose.phi())) > m.distinct_rotation_rad;
 }
 
+// How much of its scene a match shares (EngineOptions::new_node_shared_fraction): the fraction of
+// the segment length of `test` on segments paired in P_opt (5.6), and the same for `ref`; the
+// smaller of the two, in [0, 1]. New walls in view lower the first, walls of the reference no
+// longer seen the second. Lengths rather than counts, so that short clutter segments weigh little.
+double SharedFraction(const SegmentScan& test, const SegmentScan& ref,
+                      std::span<const SegmentPair> pairs) {
+  double test_total = 0.0, ref_total = 0.0, test_paired = 0.0, ref_paired = 0.0;
+  for (const LineSegment& l : test.segments) test_total += l.length_m();
+  for (const LineSegment& l : ref.segments) ref_total += l.length_m();
+  for (const SegmentPair& pair : pairs) {
+    if (pair.ref < 0 || pair.ref >= ref.size() || pair.test < 0 || pair.test >= test.size()) {
+      continue;
+    }
+    test_paired += test.segments[pair.test].length_m();
+    ref_paired += ref.segments[pair.ref].length_m();
+  }
+  if (!(test_total > 0.0) || !(ref_total > 0.0)) return 0.0;
+  return std::min({1.0, test_paired / test_total, ref_paired / ref_total});
+}
+
 }  // namespace
 
 EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode) {
@@ -251,7 +271,12 @@ EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode) 
   // more than 0.5 m / 5 degrees from the truth, and rejoining at 0.7 adds 21 switches on intel
   // of which 4 are wrong, while it lowers the number of frames only from 240 to 216.
   options.rejoin_similarity = 1.0;
+  // New nodes by the absolute similarity and 1.5 m, not by the shared fraction: on the Radish logs
+  // a shared fraction of 0.5 to 0.7 gave fewer nodes but more coordinate systems (Freiburg 079:
+  // 430 to 546 frames against 405).
   options.new_node_similarity = 0.4;
+  options.new_node_shared_fraction = 0.0;
+  options.new_node_distance_m = 1.5;
   options.matcher.localization.min_pairs = 3;
   options.motion_gate_chi2 = 11.344866730144373;  // 99 % of chi^2(3)
   options.motion_sigma_m = 0.4;
@@ -265,8 +290,11 @@ absl::Status Validate(const EngineOptions& o) {
   if (!(o.min_similarity > 0.0 && o.min_similarity <= 1.0)) {
     return absl::InvalidArgumentError("min_similarity must be in (0, 1]");
   }
-  if (!(o.new_node_similarity > 0.0 && o.new_node_similarity <= 1.0)) {
-    return absl::InvalidArgumentError("new_node_similarity must be in (0, 1]");
+  if (!(o.new_node_similarity >= 0.0 && o.new_node_similarity <= 1.0)) {
+    return absl::InvalidArgumentError("new_node_similarity must be in [0, 1]");
+  }
+  if (!(o.new_node_shared_fraction >= 0.0 && o.new_node_shared_fraction <= 1.0)) {
+    return absl::InvalidArgumentError("new_node_shared_fraction must be in [0, 1]");
   }
   if (!(o.new_node_distance_m > 0.0) || !std::isfinite(o.new_node_distance_m)) {
     return absl::InvalidArgumentError("new_node_distance_m must be finite and > 0");
@@ -780,13 +808,24 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
       // A recognized place (6.4.2, case 1): an edge from the previous node if there is none.
       if (absl::Status s = Link(last_node_, c.node, false, estimate); !s.ok()) return s;
       last_node_ = c.node;
+      // Variable refinement (6.4.2 with figure 6.5): a new node where the scene has changed, i.e.
+      // no node of the frame shares enough of it with the current scan, or where the nearest
+      // node is far.
       absl::StatusOr<std::vector<NodeId>> nearest =
           map_.NearestNodes(frame_, c.pose.translation(), 1);
       const double distance =
           nearest.ok() && !nearest->empty()
               ? (map_.FindNode(nearest->front())->pose.translation() - c.pose.translation()).norm()
               : std::numeric_limits<double>::infinity();
-      if (node_worthy && (c.similarity < options_.new_node_similarity ||
+      double shared = 0.0;
+      for (size_t i : order) {
+        const PoseHypothesis& h = candidates[i];
+        if (h.frame != frame_ || h.status != LocalizationStatus::kComplete) continue;
+        shared =
+            std::max(shared, SharedFraction(scan, map_.FindNode(h.node)->scan, sources[i]->pairs));
+      }
+      if (node_worthy && (shared < options_.new_node_shared_fraction ||
+                          c.similarity < options_.new_node_similarity ||
                           distance > options_.new_node_distance_m)) {
         // A node is due here; if another frame already maps this place (a frame opened after a
         // corridor leads back into mapped rooms), continue there instead.

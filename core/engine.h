@@ -24,7 +24,8 @@ namespace panoloc::core {
 //                  to the current estimate when it is known, else the T most recent.
 //   kMapping:      exploration (6.4.2): a recognized place gives an edge and localization to its
 //                  node; an unrecognized one a new initial node and frame; new nodes where the
-//                  scene has changed (similarity drop) or the nearest node is far. After a
+//                  scene has changed (no node shares enough of it) or the nearest node is far,
+//                  so the refinement varies: dense at doorways, sparse in halls. After a
 //                  stretch of partial localization (corridor, 7.4) complete localization is
 //                  re-established in a new frame, linked by a topological edge.
 //   kLocalizeOnly: against the given map, which is never changed; when lost, the next scan is
@@ -45,11 +46,25 @@ struct EngineOptions {
   // A reference is recognized when its normalised similarity Q / min(m, n) (the mean q over the
   // segments the smaller scan could pair, in [0, 1]) is at least this, in (0, 1].
   double min_similarity = 0.4;
-  // kMapping: a new node is added when the best normalised similarity falls below this, in
-  // (0, 1] (the scene has changed: dense nodes at doorways) ...
-  double new_node_similarity = 0.7;
-  // ... or when the nearest node of the frame is farther than this, metres, > 0 (sparse in halls).
-  double new_node_distance_m = 1.5;
+  // kMapping, variable refinement (6.4.2, figure 6.5: dense where the scene changes quickly with
+  // the distance travelled, a doorway; sparse in a large room). A new node is added where the
+  // scene has changed: when no node of the frame shares at least this fraction of it with the
+  // current scan, i.e. for every complete match the smaller of the fractions of the segment
+  // length of the current scan and of the node's scan that P_opt (5.6) pairs is below this.
+  // New walls coming into view lower the first, walls of the node no longer seen the second. In
+  // [0, 1]; 0 turns it off. Measured in the simulated elevator hall (tests/core/
+  // engine_scenario_test.cc): above 0.8 for all 40 scans standing at one spot, mostly above
+  // 0.85 for 1 to 1.5 m of driving in the open hall, but below 0.8 within 0.3 to 1 m while
+  // passing the doorway, where the view changes from the hall to the small room.
+  double new_node_shared_fraction = 0.8;
+  // ... or when the normalised similarity of the chosen match falls below this, in [0, 1]; 0
+  // turns it off (the default: the similarity level of correct matches differs between scenes
+  // and scans rather than with the distance travelled, 0.5 to 0.75 in the elevator hall even
+  // between scans from one spot, so that an absolute threshold fires everywhere or nowhere) ...
+  double new_node_similarity = 0.0;
+  // ... or when the nearest node of the frame is farther than this, metres, > 0 (the spacing in
+  // open halls, where the scene changes slowly).
+  double new_node_distance_m = 3.0;
   // kMapping: a completely localized pose whose translational standard deviation (largest
   // eigenvalue of C_xy) exceeds this has lost the frame's catchment area (7.4): a new frame is
   // started, metres, > 0.
@@ -135,7 +150,9 @@ absl::Status Validate(const EngineOptions& options);
 // The engine parameters for a sensor, in `mode`. A panoramic scanner (the PLRF of chapter 7) gets
 // the defaults above. A scanner with a limited field of view (the 180 degree SICK of the Radish
 // logs) sees fewer and shorter walls of a scene, so correct matches reach normalised similarities
-// of only 0.2 to 0.5: the recognition thresholds are lowered (0.2 / 0.3 / 0.4), a hypothesis
+// of only 0.2 to 0.5: the recognition thresholds are lowered (0.2 / 0.3 / 0.4), new nodes are
+// made by that similarity (0.4) or 1.5 m of distance rather than by the shared fraction (which,
+// at 0.5 to 0.7, gave fewer nodes but more coordinate systems on these logs), a hypothesis
 // needs at least 3 segment pairs, and the motion gate (99 % of chi^2(3), 0.4 m and 10 degrees
 // between scans) drops the rectilinear twins a narrow view cannot tell apart. Measured on the
 // Radish logs (tests/core/engine_real_logs_test.cc).

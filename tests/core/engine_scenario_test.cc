@@ -357,18 +357,24 @@ TEST(DoorwayTest, BestMatchLocalizesThroughout) {
 }
 
 // 6.4.2 with 7.3.4: MAPPING refines variably, densely where the scene changes (the doorway),
-// sparsely in the open hall, and stays in one coordinate system.
+// sparsely in the open hall, and stays in one coordinate system, localizing as accurately as
+// BEST_MATCH does (which records every scan).
 TEST(DoorwayTest, MappingRefinesDenselyAtTheDoorway) {
   const std::vector<Step>& steps = Replay("hall_doorway");
   const EngineRun mapping = RunEngine(steps, Mode(EngineMode::kMapping));
   ASSERT_EQ(mapping.estimates.size(), steps.size());
+  double worst_m = 0.0, worst_rad = 0.0;
   for (size_t k = 0; k < steps.size(); ++k) {
-    EXPECT_EQ(mapping.estimates[k].status, PoseStatus::kComplete)
-        << k << ": " << mapping.estimates[k].DebugString();
+    const PoseEstimate& e = mapping.estimates[k];
+    EXPECT_EQ(e.status, PoseStatus::kComplete) << k << ": " << e.DebugString();
+    EXPECT_EQ(e.frame, 0) << k << ": " << e.DebugString();
+    const Eigen::Vector3d err = Error(e.pose, steps[k].truth);
+    worst_m = std::max(worst_m, err.head<2>().norm());
+    worst_rad = std::max(worst_rad, std::abs(err.z()));
   }
   EXPECT_EQ(mapping.map.num_frames(), 1);
-  // Node density (nodes per metre driven) near the door, x in [11, 13.5] in the truth's frame,
-  // i.e. the world's x in [11 + 3 ...]: measured along the true path.
+  // Node density (nodes per metre driven) near the door, x in [11, 13.5] in the world's frame,
+  // against elsewhere: measured along the true path.
   double near_m = 0.0, far_m = 0.0;
   int near_nodes = 0, far_nodes = 0;
   const Pose2 T_world_first(3.0, 4.5, 0.0);
@@ -386,13 +392,29 @@ TEST(DoorwayTest, MappingRefinesDenselyAtTheDoorway) {
     (near ? near_m : far_m) += d;
     if (mapping.estimates[k].new_node.has_value()) ++(near ? near_nodes : far_nodes);
   }
-  std::printf("hall_doorway MAPPING: %d nodes, %d edges; at the door %d nodes over %.1f m, "
-              "elsewhere %d over %.1f m\n",
-              mapping.map.num_nodes(), mapping.map.num_edges(), near_nodes, near_m, far_nodes,
-              far_m);
+  std::printf(
+      "hall_doorway MAPPING: %d nodes, %d edges, %d frames; at the door %d nodes over "
+      "%.1f m (%.2f / m), elsewhere %d over %.1f m (%.2f / m); worst error %.4f m, "
+      "%.3f deg\n",
+      mapping.map.num_nodes(), mapping.map.num_edges(), mapping.map.num_frames(), near_nodes,
+      near_m, near_nodes / near_m, far_nodes, far_m, far_nodes / far_m, worst_m, worst_rad / kDeg);
   ASSERT_GT(near_m, 0.5);
   ASSERT_GT(far_m, 0.5);
-  EXPECT_GT(near_nodes / near_m, 1.5 * (far_nodes / far_m));
+  // Measured (Release): 3 nodes over 2.4 m at the door (at x = 11.75, 12.05 and 13.1, where the
+  // view changes from the hall to the room), 6 over 13.6 m elsewhere (at the start and along the
+  // elevator shaft, whose faces come into and go out of view): 1.25 against 0.44 nodes per
+  // metre, 2.8 times; worst error 4.2 cm, 1.5 deg. With the former absolute similarity
+  // threshold (0.7) and 1.5 m: 15 and 49 nodes, 6.25 against 3.60 per metre, 1.7 times (71
+  // nodes for 94 scans: the similarity of hall scans is 0.5 to 0.75 even from one spot).
+  constexpr double kMinDensityRatio = 2.5;
+  constexpr double kMaxHallNodesPerM = 0.75;
+  EXPECT_GT(near_nodes / near_m, kMinDensityRatio * (far_nodes / far_m));
+  EXPECT_LT(far_nodes / far_m, kMaxHallNodesPerM);
+  // As BEST_MATCH (DoorwayTest.BestMatchLocalizesThroughout), from far fewer nodes.
+  constexpr double kDoorwayTolM = 0.05;
+  constexpr double kDoorwayTolRad = 2.0 * kDeg;
+  EXPECT_LT(worst_m, kDoorwayTolM);
+  EXPECT_LT(worst_rad, kDoorwayTolRad);
 }
 
 // 7.4 and 6.4.2: along the corridor only partial localization is possible (the direction

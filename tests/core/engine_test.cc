@@ -47,8 +47,9 @@ TEST(EngineOptionsTest, DefaultsArePinnedAndValid) {
   EXPECT_EQ(o.mode, EngineMode::kBestMatch);
   EXPECT_EQ(o.max_references, 15);
   EXPECT_EQ(o.min_similarity, 0.4);
-  EXPECT_EQ(o.new_node_similarity, 0.7);
-  EXPECT_EQ(o.new_node_distance_m, 1.5);
+  EXPECT_EQ(o.new_node_shared_fraction, 0.8);
+  EXPECT_EQ(o.new_node_similarity, 0.0);
+  EXPECT_EQ(o.new_node_distance_m, 3.0);
   EXPECT_EQ(o.max_frame_sigma_m, 0.5);
   EXPECT_EQ(o.recognition_similarity, 0.7);
   EXPECT_EQ(o.rejoin_similarity, 0.7);
@@ -73,10 +74,33 @@ TEST(EngineOptionsTest, DefaultsArePinnedAndValid) {
     EXPECT_FALSE(Validate(bad).ok());
     bad.rejoin_similarity = 1.5;
     EXPECT_FALSE(Validate(bad).ok());
+    bad = o;
+    bad.new_node_shared_fraction = 1.5;
+    EXPECT_FALSE(Validate(bad).ok());
+    bad = o;
+    bad.new_node_similarity = -0.1;
+    EXPECT_FALSE(Validate(bad).ok());
+    bad = o;
+    bad.new_node_distance_m = 0.0;
+    EXPECT_FALSE(Validate(bad).ok());
   }
   o.max_references = 0;
   EXPECT_FALSE(Validate(o).ok());
   EXPECT_FALSE(Engine::Create(o).ok());
+}
+
+TEST(EngineOptionsTest, SensorPresetsArePinnedAndValid) {
+  SensorInfo sick;
+  sick.field_of_view_rad = 180.0 * kDeg;
+  sick.angular_resolution_rad = 1.0 * kDeg;
+  const EngineOptions o = EngineOptionsForSensor(sick, EngineMode::kMapping);
+  EXPECT_EQ(o.mode, EngineMode::kMapping);
+  EXPECT_EQ(o.min_similarity, 0.2);
+  EXPECT_EQ(o.recognition_similarity, 0.3);
+  EXPECT_EQ(o.new_node_shared_fraction, 0.0);
+  EXPECT_EQ(o.new_node_similarity, 0.4);
+  EXPECT_EQ(o.new_node_distance_m, 1.5);
+  EXPECT_TRUE(Validate(o).ok());
 }
 
 TEST_F(EngineTest, BestMatchStandingStillStaysAtTheOrigin) {
@@ -90,6 +114,23 @@ TEST_F(EngineTest, BestMatchStandingStillStaysAtTheOrigin) {
     ExpectNear(e->pose, Pose2(), 0.01, 0.5 * kDeg);
   }
   EXPECT_EQ(engine->map().num_nodes(), 8);
+}
+
+// The scene does not change while standing still: MAPPING keeps the first node (6.4.2, case 1),
+// however the normalised similarity of the scans to it varies with their noise.
+TEST_F(EngineTest, MappingStandingStillKeepsOneNode) {
+  EngineOptions options;
+  options.mode = EngineMode::kMapping;
+  absl::StatusOr<Engine> engine = Engine::Create(options);
+  ASSERT_TRUE(engine.ok());
+  for (int k = 0; k < 8; ++k) {
+    absl::StatusOr<PoseEstimate> e = engine->Process(Shoot(start_));
+    ASSERT_TRUE(e.ok()) << e.status();
+    EXPECT_EQ(e->status, PoseStatus::kComplete) << e->DebugString();
+    ExpectNear(e->pose, Pose2(), 0.01, 0.5 * kDeg);
+  }
+  EXPECT_EQ(engine->map().num_nodes(), 1);
+  EXPECT_EQ(engine->map().num_frames(), 1);
 }
 
 TEST_F(EngineTest, ModesFollowAShortDriveAgainstGroundTruth) {
@@ -112,6 +153,9 @@ TEST_F(EngineTest, ModesFollowAShortDriveAgainstGroundTruth) {
 TEST_F(EngineTest, MappingAddsSparseNodesAndLocalizeOnlyNeverChangesTheMap) {
   EngineOptions options;
   options.mode = EngineMode::kMapping;
+  // Within the furnished room the scene hardly changes over the 2.4 m (every scan shares more
+  // than new_node_shared_fraction with the first), so only the distance adds nodes here.
+  options.new_node_distance_m = 1.5;
   absl::StatusOr<Engine> mapper = Engine::Create(options);
   ASSERT_TRUE(mapper.ok());
   for (int k = 0; k <= 12; ++k) {
