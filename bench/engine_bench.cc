@@ -7,10 +7,17 @@
 //   Segment extraction is done once up front: only the engine is timed.
 // - BM_Relocalize/<nodes>: global relocalization (Relocalize, one scan against every node, no
 //   prior) against maps of 100 and 1000 nodes, built by mapping every scan of the laboratory
-//   drive and replicating those nodes at distinct places until the size is reached.
+//   drive and replicating those nodes at distinct places until the size is reached: in node
+//   order with every node matched (BM_Relocalize, the search before the place signature), best
+//   signature first with every node matched (BM_RelocalizeOrdered, the same result), and only
+//   the default RelocalizationOptions::max_candidates nodes by signature
+//   (BM_RelocalizePreselected); BM_PlaceSignatures is the signature work alone.
+// - BM_RelocalizeIntel{,Ordered,Preselected}: the same three on the map MAPPING builds from the
+//   Intel log (distinct places; see IntelCase), 10 queries per iteration.
 #include <cstdlib>
 #include <filesystem>
 #include <map>
+#include <numbers>
 #include <string>
 #include <vector>
 
@@ -19,6 +26,7 @@
 #include "absl/base/internal/raw_logging.h"
 #include "absl/time/time.h"
 #include "core/engine.h"
+#include "core/place_signature.h"
 #include "core/segment_extractor.h"
 #include "hw/carmen_log.h"
 #include "hw/platform.h"
@@ -158,18 +166,131 @@ core::GraphMap MapOfSize(int size) {
   return map;
 }
 
-void BM_Relocalize(benchmark::State& state) {
+void RunRelocalize(benchmark::State& state, const core::RelocalizationOptions& options) {
   const core::GraphMap map = MapOfSize(static_cast<int>(state.range(0)));
   const std::vector<core::SegmentScan>& scans = Input("lab_c_drive");
   const core::SegmentScan& query = scans[scans.size() / 2];
-  const core::RelocalizationOptions options;
+  int matched = 0;
   for (auto _ : state) {
     core::RelocalizationResult r = core::Relocalize(query, map, options);
+    matched = r.nodes_matched;
     benchmark::DoNotOptimize(r);
   }
   state.counters["nodes"] = map.num_nodes();
+  state.counters["matched"] = matched;
+}
+
+// Exhaustive in node order: the search before the place signature.
+void BM_Relocalize(benchmark::State& state) {
+  core::RelocalizationOptions options;
+  options.max_candidates = 0;
+  options.order_by_signature = false;
+  RunRelocalize(state, options);
 }
 BENCHMARK(BM_Relocalize)->Arg(100)->Arg(1000)->Unit(benchmark::kMillisecond);
+
+// Exhaustive, best signature first: the same result, the shared floor prunes more.
+void BM_RelocalizeOrdered(benchmark::State& state) {
+  core::RelocalizationOptions options;
+  options.max_candidates = 0;
+  RunRelocalize(state, options);
+}
+BENCHMARK(BM_RelocalizeOrdered)->Arg(100)->Arg(1000)->Unit(benchmark::kMillisecond);
+
+// Pre-selected: the default max_candidates nodes by signature, best first.
+void BM_RelocalizePreselected(benchmark::State& state) {
+  RunRelocalize(state, core::RelocalizationOptions());
+}
+BENCHMARK(BM_RelocalizePreselected)->Arg(100)->Arg(1000)->Unit(benchmark::kMillisecond);
+
+// Relocalization on the Intel log (the full log when present, else the excerpt): the map that
+// MAPPING builds from its even scans with the 180 degree preset, and 10 odd scans spread over
+// the log as queries, all relocalized in each iteration (time per query = time / 10). Unlike
+// the replicated laboratory above, the nodes are different places, as in a real map.
+struct IntelRelocalization {
+  core::GraphMap map;
+  std::vector<core::SegmentScan> queries;
+  core::RelocalizationOptions options;
+};
+
+const IntelRelocalization& IntelCase() {
+  static const IntelRelocalization* c = [] {
+    auto* c = new IntelRelocalization;
+    const std::vector<core::SegmentScan>& scans = Input("intel");
+    core::SensorInfo sick;
+    sick.field_of_view_rad = std::numbers::pi;
+    sick.angular_resolution_rad = std::numbers::pi / 180.0;
+    const core::EngineOptions mapping =
+        core::EngineOptionsForSensor(sick, core::EngineMode::kMapping);
+    absl::StatusOr<core::Engine> engine = core::Engine::Create(mapping);
+    ABSL_RAW_CHECK(engine.ok(), "engine");
+    for (size_t k = 0; k < scans.size(); k += 2) {
+      ABSL_RAW_CHECK(engine->Process(scans[k]).ok(), "");
+    }
+    c->map = std::move(*engine).ReleaseMap();
+    constexpr int kQueries = 10;
+    const size_t odd = scans.size() / 2;
+    for (int q = 0; q < kQueries && odd > 0; ++q) {
+      c->queries.push_back(scans[2 * (q * odd / kQueries) + 1]);
+    }
+    c->options.matcher = mapping.matcher;
+    c->options.min_similarity = mapping.min_similarity;
+    return c;
+  }();
+  return *c;
+}
+
+void RunIntelRelocalize(benchmark::State& state, int max_candidates, bool ordered) {
+  const IntelRelocalization& c = IntelCase();
+  core::RelocalizationOptions options = c.options;
+  if (max_candidates >= 0) options.max_candidates = max_candidates;
+  options.order_by_signature = ordered;
+  int matched = 0;
+  for (auto _ : state) {
+    for (const core::SegmentScan& query : c.queries) {
+      core::RelocalizationResult r = core::Relocalize(query, c.map, options);
+      matched = r.nodes_matched;
+      benchmark::DoNotOptimize(r);
+    }
+  }
+  state.counters["nodes"] = c.map.num_nodes();
+  state.counters["matched"] = matched;
+  state.counters["queries"] = static_cast<double>(c.queries.size());
+}
+
+void BM_RelocalizeIntel(benchmark::State& state) { RunIntelRelocalize(state, 0, false); }
+void BM_RelocalizeIntelOrdered(benchmark::State& state) { RunIntelRelocalize(state, 0, true); }
+// -1: the default max_candidates; otherwise the given K.
+void BM_RelocalizeIntelPreselected(benchmark::State& state) {
+  RunIntelRelocalize(state, static_cast<int>(state.range(0)), true);
+}
+BENCHMARK(BM_RelocalizeIntel)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RelocalizeIntelOrdered)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RelocalizeIntelPreselected)
+    ->Arg(-1)
+    ->Arg(10)
+    ->Arg(50)
+    ->Arg(100)
+    ->Unit(benchmark::kMillisecond);
+
+// The signatures alone: one per node plus the query's, and the scores (what the pre-selection
+// adds to the matching).
+void BM_PlaceSignatures(benchmark::State& state) {
+  const core::GraphMap map = MapOfSize(static_cast<int>(state.range(0)));
+  const std::vector<core::SegmentScan>& scans = Input("lab_c_drive");
+  const core::SegmentScan& query = scans[scans.size() / 2];
+  const std::vector<core::NodeId> ids = map.NodeIds();
+  for (auto _ : state) {
+    const core::PlaceSignature q = core::ComputePlaceSignature(query);
+    double sum = 0.0;
+    for (core::NodeId id : ids) {
+      sum += core::PlaceSignatureScore(q, core::ComputePlaceSignature(map.FindNode(id)->scan));
+    }
+    benchmark::DoNotOptimize(sum);
+  }
+  state.counters["nodes"] = map.num_nodes();
+}
+BENCHMARK(BM_PlaceSignatures)->Arg(100)->Arg(1000)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace panoloc

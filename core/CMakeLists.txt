@@ -5,6 +5,7 @@ add_library(panoloc_core
   graph_map.cc
   line_segment.cc
   matcher_internal.cc
+  place_signature.cc
   similarity.cc
   pose2.cc
   reference_matcher.cc

@@ -362,6 +362,8 @@ absl::Status Validate(const RelocalizationOptions& o) {
       !std::isfinite(o.scan_range_drift_sigma_m)) {
     return absl::InvalidArgumentError("scan sigmas must be finite and >= 0");
   }
+  if (o.max_candidates < 0) return absl::InvalidArgumentError("max_candidates must be >= 0");
+  if (absl::Status s = Validate(o.signature); !s.ok()) return s;
   return absl::OkStatus();
 }
 
@@ -850,11 +852,50 @@ RelocalizationResult Relocalize(const SegmentScan& scan, const GraphMap& map,
                                 const RelocalizationOptions& options) {
   ABSL_RAW_CHECK(Validate(options).ok(), "invalid RelocalizationOptions");
   const std::vector<NodeId> ids = map.NodeIds();
-  std::vector<const SegmentScan*> refs;
-  refs.reserve(ids.size());
-  for (NodeId id : ids) refs.push_back(&map.FindNode(id)->scan);
   RelocalizationResult result;
-  for (const RankedMatch& r : MatchAgainstReferences(scan, refs, options.matcher)) {
+  result.map_nodes = static_cast<int>(ids.size());
+  // The nodes to match, as indices into `ids`, in the order they are searched.
+  std::vector<int> order(ids.size());
+  for (size_t k = 0; k < ids.size(); ++k) order[k] = static_cast<int>(k);
+  const bool preselect =
+      options.max_candidates > 0 && options.max_candidates < static_cast<int>(ids.size());
+  if (options.order_by_signature || preselect) {
+    const PlaceSignature test = ComputePlaceSignature(scan, options.signature);
+    std::vector<double> score(ids.size());
+    for (size_t k = 0; k < ids.size(); ++k) {
+      score[k] = PlaceSignatureScore(
+          test, ComputePlaceSignature(map.FindNode(ids[k])->scan, options.signature),
+          options.signature);
+    }
+    // Best score first, ties in node order, so that the order is deterministic.
+    const auto better = [&score](int a, int b) {
+      return score[a] > score[b] || (score[a] == score[b] && a < b);
+    };
+    if (preselect) {
+      std::partial_sort(order.begin(), order.begin() + options.max_candidates, order.end(), better);
+      order.resize(options.max_candidates);
+      // Searched best first, or in node order when only the selection is wanted.
+      if (!options.order_by_signature) std::sort(order.begin(), order.end());
+    } else {
+      std::sort(order.begin(), order.end(), better);
+    }
+  }
+  std::vector<const SegmentScan*> refs;
+  refs.reserve(order.size());
+  for (int k : order) refs.push_back(&map.FindNode(ids[k])->scan);
+  result.nodes_matched = static_cast<int>(refs.size());
+  std::vector<RankedMatch> ranked = MatchAgainstReferences(scan, refs, options.matcher);
+  // Back to node order: MatchAgainstReferences ranks by Q_max with ties in input order; ranking
+  // with ties in node order makes the result that of the search in node order. A reference cut
+  // short by the shared floor (not complete) has lost locks depending on what was searched
+  // before it, so its hypotheses (all below min_hypothesis_ratio times the best Q_max) would
+  // make the result depend on the order: they are dropped.
+  for (RankedMatch& r : ranked) r.ref_index = order[r.ref_index];
+  std::erase_if(ranked, [](const RankedMatch& r) { return !r.complete; });
+  std::stable_sort(ranked.begin(), ranked.end(), [](const RankedMatch& a, const RankedMatch& b) {
+    return a.q_max() > b.q_max() || (a.q_max() == b.q_max() && a.ref_index < b.ref_index);
+  });
+  for (const RankedMatch& r : ranked) {
     const Node& node = *map.FindNode(ids[r.ref_index]);
     for (const MatchHypothesis& h : r.result.hypotheses) {
       // The same per-scan sensor terms as Engine::Process, so that a relocalized pose is as

@@ -11,6 +11,7 @@
 #include "core/dp_matcher.h"
 #include "core/graph_map.h"
 #include "core/line_segment.h"
+#include "core/place_signature.h"
 #include "core/pose2.h"
 #include "core/relative_localization.h"
 
@@ -254,6 +255,25 @@ struct RelocalizationOptions {
   double scan_angle_offset_sigma_steps = 0.28867513459481287;  // 1 / sqrt(12)
   double scan_heading_sigma_rad = 5.235987755982989e-4;        // 0.03 degrees
   double scan_range_drift_sigma_m = 0.0005;
+  // The references are matched in the order of their place signature score (place_signature.h),
+  // best first: the right node found early lifts the floor that MatchAgainstReferences shares
+  // across references, which prunes the others. The result does not depend on the order (see
+  // Relocalize). false matches in the map's node order, the behaviour before the signature.
+  bool order_by_signature = true;
+  // Pre-selection: only this many nodes, those of the highest signature scores, are matched
+  // exactly, >= 0; 0 matches every node (exhaustive, exact). The result then holds the best
+  // hypotheses among those nodes only (RelocalizationResult::nodes_matched says so). 50, from
+  // the recall measured on the full Radish logs (180 degree SICK; relocalization_real_logs_test):
+  // the node the exhaustive search ranks best is among the top 10 / 25 / 50 / 100 by signature
+  // for 0.76 / 0.88 / 0.92 / 0.96 of the queries on intel (408 nodes), 0.68 / 0.87 / 0.94 / 0.97
+  // on ACES (187 nodes); 25 already reaches 1.0 on the simulated panoramic drives. On intel a
+  // query then costs 6 ms instead of 23 ms for all nodes, on a panoramic map of 1000 nodes
+  // 0.12 s instead of 3.5 s (bench/engine_bench.cc, CPU medians). 25 loses 0.05 of intel's
+  // queries for half the time; 100 gains 0.03 to 0.04 for twice the matching.
+  int max_candidates = 50;
+  // The signature used for ordering and pre-selection; computed per call for every node (a few
+  // microseconds each).
+  PlaceSignatureOptions signature;
 };
 
 absl::Status Validate(const RelocalizationOptions& options);
@@ -261,10 +281,24 @@ absl::Status Validate(const RelocalizationOptions& options);
 struct RelocalizationResult {
   std::vector<PoseHypothesis> hypotheses;  // best Q first
   bool ambiguous = false;
+  // How many nodes were matched exactly, and how many the map has: fewer matched than the map
+  // has means a pre-selected search (RelocalizationOptions::max_candidates), whose hypotheses
+  // are the best among the pre-selected nodes only.
+  int nodes_matched = 0;
+  int map_nodes = 0;
 };
 
-// Global relocalization (6.4.1): `scan` against every node of `map` without a prior; the n best
-// hypotheses over all nodes and all matcher hypotheses. `options` must be valid (a CHECK).
+// Global relocalization (6.4.1): `scan` against the nodes of `map` without a prior; the n best
+// hypotheses over the matched nodes (all of them with max_candidates = 0, else the
+// max_candidates best by place signature) and all their matcher hypotheses.
+// The result does not depend on the order in which the nodes are searched (order_by_signature):
+// it holds the hypotheses of every matched node whose Q_max is at least min_hypothesis_ratio
+// times the best node's (RankedMatch::complete: those are searched exactly whatever the order),
+// ranked by Q with ties in node order. Nodes below that ratio, which the floor shared across the
+// search cut short, contribute nothing: what had been found of them depended on what was
+// searched before. (Before the signature they contributed the hypotheses found, so the
+// hypotheses below min_hypothesis_ratio times the best Q may differ from that version.)
+// `options` must be valid (a CHECK).
 RelocalizationResult Relocalize(const SegmentScan& scan, const GraphMap& map,
                                 const RelocalizationOptions& options);
 

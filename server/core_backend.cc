@@ -322,6 +322,9 @@ absl::StatusOr<core::RelocalizationResult> CoreBackend::Relocalize(const Relocal
     options.min_similarity = narrow.min_similarity;
     options.matcher.localization = narrow.matcher.localization;
   }
+  // The signature pre-selection knows nothing of a prior: the nodes near it may not be among
+  // the pre-selected ones, so a search filtered by a prior matches every node.
+  if (query.prior.has_value()) options.max_candidates = 0;
   core::RelocalizationResult result = core::Relocalize(segments, map, options);
   if (query.prior.has_value()) FilterByPrior(*query.prior, result);
   return result;

@@ -15,10 +15,13 @@ panoloc_add_test(core_test
     core/filters_test.cc
     core/graph_map_test.cc
     core/line_segment_test.cc
+    core/place_signature_test.cc
     core/pose2_test.cc
     core/scan_test.cc
     core/similarity_test.cc
     core/relative_localization_test.cc
+    core/relocalization_test.cc
+    core/relocalization_testing.cc
     core/segment_extractor_test.cc
   LIBS panoloc::core panoloc::hw
 )
@@ -46,6 +49,8 @@ panoloc_add_test(real_log_test
   SOURCES
     core/segment_extractor_real_logs_test.cc
     core/engine_real_logs_test.cc
+    core/relocalization_real_logs_test.cc
+    core/relocalization_testing.cc
   LIBS panoloc::core panoloc::hw
 )
 

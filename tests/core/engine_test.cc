@@ -103,6 +103,29 @@ TEST(EngineOptionsTest, SensorPresetsArePinnedAndValid) {
   EXPECT_TRUE(Validate(o).ok());
 }
 
+TEST(RelocalizationOptionsTest, DefaultsArePinnedAndValid) {
+  RelocalizationOptions o;
+  EXPECT_EQ(o.max_hypotheses, 5);
+  EXPECT_EQ(o.min_similarity, 0.4);
+  EXPECT_EQ(o.ambiguity_ratio, 0.9);
+  EXPECT_NEAR(o.scan_angle_offset_sigma_steps, 1.0 / std::sqrt(12.0), 1e-12);
+  EXPECT_EQ(o.scan_range_drift_sigma_m, 0.0005);
+  EXPECT_TRUE(o.order_by_signature);
+  EXPECT_EQ(o.max_candidates, 50);
+  EXPECT_TRUE(Validate(o).ok());
+  RelocalizationOptions bad = o;
+  bad.max_candidates = -1;
+  EXPECT_FALSE(Validate(bad).ok());
+  bad = o;
+  bad.signature.num_separation_bins = 0;
+  EXPECT_FALSE(Validate(bad).ok());
+  bad = o;
+  bad.max_hypotheses = 0;
+  EXPECT_FALSE(Validate(bad).ok());
+  o.max_candidates = 0;  // every node: the exact search
+  EXPECT_TRUE(Validate(o).ok());
+}
+
 TEST_F(EngineTest, BestMatchStandingStillStaysAtTheOrigin) {
   absl::StatusOr<Engine> engine = Engine::Create({});
   ASSERT_TRUE(engine.ok());
