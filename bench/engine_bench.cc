@@ -97,17 +97,23 @@ const std::vector<core::SegmentScan>& Input(const std::string& name) {
 // MAPPING built from the same input).
 void RunMode(benchmark::State& state, core::EngineMode mode, const std::string& input) {
   const std::vector<core::SegmentScan>& scans = Input(input);
+  // As the server configures it: the preset for a narrow scanner (the Intel log's SICK).
+  const core::SensorInfo& sensor = scans.front().sensor;
+  const auto options_for = [&sensor](core::EngineMode m) {
+    core::EngineOptions o =
+        sensor.IsPanoramic() ? core::EngineOptions{} : core::EngineOptionsForSensor(sensor, m);
+    o.mode = m;
+    return o;
+  };
   core::GraphMap map;
   if (mode == core::EngineMode::kLocalizeOnly) {
-    core::EngineOptions mapping;
-    mapping.mode = core::EngineMode::kMapping;
+    const core::EngineOptions mapping = options_for(core::EngineMode::kMapping);
     absl::StatusOr<core::Engine> engine = core::Engine::Create(mapping);
     ABSL_RAW_CHECK(engine.ok(), "engine");
     for (const core::SegmentScan& scan : scans) ABSL_RAW_CHECK(engine->Process(scan).ok(), "");
     map = std::move(*engine).ReleaseMap();
   }
-  core::EngineOptions options;
-  options.mode = mode;
+  const core::EngineOptions options = options_for(mode);
   for (auto _ : state) {
     absl::StatusOr<core::Engine> engine = core::Engine::Create(options, map);
     ABSL_RAW_CHECK(engine.ok(), "engine");

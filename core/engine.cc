@@ -309,6 +309,7 @@ absl::Status Validate(const EngineOptions& o) {
   if (!(o.rejoin_similarity > 0.0 && o.rejoin_similarity <= 1.0)) {
     return absl::InvalidArgumentError("rejoin_similarity must be in (0, 1]");
   }
+  if (o.rejoin_candidates < 0) return absl::InvalidArgumentError("rejoin_candidates must be >= 0");
   if (!(o.max_frame_sigma_m > 0.0)) {
     return absl::InvalidArgumentError("max_frame_sigma_m must be > 0");
   }
@@ -478,6 +479,27 @@ std::optional<PoseHypothesis> Engine::Rejoin(const SegmentScan& scan, FrameId sk
     ref_scans.push_back(&node.scan);
   }
   if (ids.empty()) return std::nullopt;
+  if (options_.rejoin_candidates > 0 && static_cast<int>(ids.size()) > options_.rejoin_candidates) {
+    // The likeliest places by their signature, best first (ties in node order).
+    const PlaceSignatureOptions signature_options;
+    const PlaceSignature test = ComputePlaceSignature(scan, signature_options);
+    std::vector<std::pair<double, size_t>> by_score(ids.size());
+    for (size_t k = 0; k < ids.size(); ++k) {
+      by_score[k] = {-PlaceSignatureScore(test, ComputePlaceSignature(*ref_scans[k]),
+                                          signature_options),
+                     k};
+    }
+    const size_t keep = static_cast<size_t>(options_.rejoin_candidates);
+    std::partial_sort(by_score.begin(), by_score.begin() + keep, by_score.end());
+    std::vector<NodeId> kept_ids;
+    std::vector<const SegmentScan*> kept_scans;
+    for (size_t k = 0; k < keep; ++k) {
+      kept_ids.push_back(ids[by_score[k].second]);
+      kept_scans.push_back(ref_scans[by_score[k].second]);
+    }
+    ids = std::move(kept_ids);
+    ref_scans = std::move(kept_scans);
+  }
   const MatcherOptions& mo = options_.matcher;
   std::vector<PoseHypothesis> found;
   for (const RankedMatch& r : MatchAgainstReferences(scan, ref_scans, mo)) {

@@ -85,6 +85,10 @@ struct EngineOptions {
   // due in the current frame, so that a frame opened after a corridor that leads back into
   // mapped rooms is left for the one that maps them.
   double rejoin_similarity = 0.7;
+  // ... of those nodes at most this many, the best by their place signature (core/
+  // place_signature.h, as RelocalizationOptions::max_candidates), are matched, so that the
+  // search costs the same in a map of any size, >= 0; 0 matches every node.
+  int rejoin_candidates = 50;
   // Scans with fewer segments are not made into nodes, >= 2.
   int min_segments_for_node = 3;
   // Errors common to all points of one scan, which the segment statistics of (6.4)-(6.18)

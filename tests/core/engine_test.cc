@@ -53,6 +53,7 @@ TEST(EngineOptionsTest, DefaultsArePinnedAndValid) {
   EXPECT_EQ(o.max_frame_sigma_m, 0.5);
   EXPECT_EQ(o.recognition_similarity, 0.7);
   EXPECT_EQ(o.rejoin_similarity, 0.7);
+  EXPECT_EQ(o.rejoin_candidates, 50);
   EXPECT_EQ(o.equal_match_ratio, 0.9);
   EXPECT_NEAR(o.scan_angle_offset_sigma_steps, 1.0 / std::sqrt(12.0), 1e-12);
   EXPECT_EQ(o.scan_range_drift_sigma_m, 0.0005);
@@ -73,6 +74,9 @@ TEST(EngineOptionsTest, DefaultsArePinnedAndValid) {
     bad.rejoin_similarity = 0.0;
     EXPECT_FALSE(Validate(bad).ok());
     bad.rejoin_similarity = 1.5;
+    EXPECT_FALSE(Validate(bad).ok());
+    bad = o;
+    bad.rejoin_candidates = -1;
     EXPECT_FALSE(Validate(bad).ok());
     bad = o;
     bad.new_node_shared_fraction = 1.5;
