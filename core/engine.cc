@@ -31,6 +31,16 @@ PoseStatus ToPoseStatus(LocalizationStatus s) {
   return PoseStatus::kLost;
 }
 
+// The estimate's status, frame, node, pose, covariance and Q from the hypothesis it takes.
+void TakePose(const PoseHypothesis& h, PoseEstimate& estimate) {
+  estimate.status = ToPoseStatus(h.status);
+  estimate.frame = h.frame;
+  estimate.node = h.node;
+  estimate.pose = h.pose;
+  estimate.covariance = h.covariance;
+  estimate.q = h.q;
+}
+
 // The pose of the test scan in the reference node's frame: X_node * T_ref_test (6.28)-(6.30).
 PoseHypothesis MakeHypothesis(const Node& node, const SegmentScan& test, const MatchHypothesis& h,
                               const Eigen::Matrix3d& scan_noise) {
@@ -540,12 +550,7 @@ absl::Status Engine::AdoptRejoined(const SegmentScan& scan, const std::optional<
   }
   lost_complete_ = false;
   last_node_ = place.node;
-  estimate.status = PoseStatus::kComplete;
-  estimate.frame = place.frame;
-  estimate.node = place.node;
-  estimate.pose = place.pose;
-  estimate.covariance = place.covariance;
-  estimate.q = place.q;
+  TakePose(place, estimate);  // complete: Rejoin returns complete matches only
   estimate.ambiguous = false;
   if (place.similarity < options_.new_node_similarity) {
     // Recognized, but the view has changed enough for a node of its own.
@@ -761,12 +766,7 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
     chosen = shortest;
   }
   const PoseHypothesis& c = candidates[chosen];
-  estimate.status = ToPoseStatus(c.status);
-  estimate.frame = c.frame;
-  estimate.node = c.node;
-  estimate.pose = c.pose;
-  estimate.covariance = c.covariance;
-  estimate.q = c.q;
+  TakePose(c, estimate);
   estimate.ambiguous = is_ambiguous;
   for (size_t i : order) {
     if (i == chosen) continue;

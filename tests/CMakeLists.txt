@@ -66,6 +66,7 @@ panoloc_add_test(storage_test
 panoloc_add_test(scenario_test
   SOURCES
     core/engine_scenario_test.cc
+    core/relocalization_testing.cc
   LIBS panoloc::core panoloc::hw panoloc::storage
 )
 

@@ -24,6 +24,7 @@
 #include "hw/scenario.h"
 #include "hw/sim_scanner.h"
 #include "storage/map_store.h"
+#include "tests/core/relocalization_testing.h"
 
 namespace panoloc::core {
 namespace {
@@ -39,11 +40,7 @@ constexpr double kJitterSigmaRad = 0.5 * kDeg;
 
 // One scan of a replayed scenario: the segments, the truth and the odometry, both in the frame
 // of the first scan (the engine's first frame).
-struct Step {
-  SegmentScan segments;
-  Pose2 truth;
-  Pose2 odometry;
-};
+using Step = testing::SimulatedStep;
 
 // Simulates a built-in scenario once (seeded, deterministic) and caches its segment scans;
 // `path_text`, if given, drives another path through the scenario's world.
@@ -51,42 +48,7 @@ const std::vector<Step>& Replay(const std::string& name, const std::string& path
   static auto* cache = new std::map<std::string, std::vector<Step>>();
   const std::string key = name + "\n" + path_text;
   if (auto it = cache->find(key); it != cache->end()) return it->second;
-  std::vector<Step>& steps = (*cache)[key];
-  absl::StatusOr<hw::ScenarioSpec> spec = hw::BuiltinScenario(name);
-  EXPECT_TRUE(spec.ok()) << spec.status();
-  if (!spec.ok()) return steps;
-  absl::StatusOr<hw::Scene> scene = hw::ParseWorld(spec->world_text);
-  absl::StatusOr<hw::Path> path = hw::ParsePath(path_text.empty() ? spec->path_text : path_text);
-  EXPECT_TRUE(scene.ok() && path.ok());
-  if (!scene.ok() || !path.ok()) return steps;
-  absl::StatusOr<hw::Drive> drive = hw::SimulateDrive(*path, {});
-  EXPECT_TRUE(drive.ok()) << drive.status();
-  if (!drive.ok()) return steps;
-  hw::SimScannerOptions options;
-  options.plrf.sampling_rate_hz = spec->sampling_rate_hz;
-  options.plrf.mirror_speed_rpm = spec->mirror_speed_rpm;
-  options.simulate_people = false;
-  options.source = name;
-  hw::SimScanner scanner(*scene, *drive, options);
-  EXPECT_TRUE(scanner.Open().ok());
-  EXPECT_TRUE(scanner.Start().ok());
-  std::optional<Pose2> first_truth, first_odometry;
-  while (true) {
-    absl::StatusOr<hw::ScanReading> reading = scanner.NextScan(absl::Seconds(10));
-    if (absl::IsOutOfRange(reading.status())) break;
-    EXPECT_TRUE(reading.ok()) << reading.status();
-    if (!reading.ok()) break;
-    absl::StatusOr<SegmentScan> segments = ExtractSegments(reading->scan);
-    EXPECT_TRUE(segments.ok()) << segments.status();
-    if (!segments.ok()) break;
-    if (!first_truth.has_value()) {
-      first_truth = *reading->true_pose;
-      first_odometry = *reading->odometry_pose;
-    }
-    steps.push_back({*std::move(segments), first_truth->inverse() * *reading->true_pose,
-                     first_odometry->inverse() * *reading->odometry_pose});
-  }
-  return steps;
+  return (*cache)[key] = testing::SimulateScenario(name, path_text);
 }
 
 Eigen::Vector3d Error(const Pose2& estimate, const Pose2& truth) {

@@ -4,6 +4,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
+#include <string>
+#include <vector>
 
 #include "absl/strings/str_format.h"
 #include "absl/time/time.h"
@@ -22,25 +25,28 @@ constexpr double kSamePlaceRad = 0.08726646259971647;  // 5 degrees
 
 }  // namespace
 
-std::vector<SegmentScan> SimulatedScans(const std::string& scenario) {
-  std::vector<SegmentScan> scans;
+std::vector<SimulatedStep> SimulateScenario(const std::string& scenario,
+                                            const std::string& path_text) {
+  std::vector<SimulatedStep> steps;
   absl::StatusOr<hw::ScenarioSpec> spec = hw::BuiltinScenario(scenario);
   EXPECT_TRUE(spec.ok()) << spec.status();
-  if (!spec.ok()) return scans;
+  if (!spec.ok()) return steps;
   absl::StatusOr<hw::Scene> scene = hw::ParseWorld(spec->world_text);
-  absl::StatusOr<hw::Path> path = hw::ParsePath(spec->path_text);
+  absl::StatusOr<hw::Path> path = hw::ParsePath(path_text.empty() ? spec->path_text : path_text);
   EXPECT_TRUE(scene.ok() && path.ok());
-  if (!scene.ok() || !path.ok()) return scans;
+  if (!scene.ok() || !path.ok()) return steps;
   absl::StatusOr<hw::Drive> drive = hw::SimulateDrive(*path, {});
   EXPECT_TRUE(drive.ok()) << drive.status();
-  if (!drive.ok()) return scans;
+  if (!drive.ok()) return steps;
   hw::SimScannerOptions options;
   options.plrf.sampling_rate_hz = spec->sampling_rate_hz;
   options.plrf.mirror_speed_rpm = spec->mirror_speed_rpm;
   options.simulate_people = false;
+  options.source = scenario;
   hw::SimScanner scanner(*scene, *drive, options);
   EXPECT_TRUE(scanner.Open().ok());
   EXPECT_TRUE(scanner.Start().ok());
+  std::optional<Pose2> first_truth, first_odometry;
   while (true) {
     absl::StatusOr<hw::ScanReading> reading = scanner.NextScan(absl::Seconds(10));
     if (absl::IsOutOfRange(reading.status())) break;
@@ -49,8 +55,19 @@ std::vector<SegmentScan> SimulatedScans(const std::string& scenario) {
     absl::StatusOr<SegmentScan> segments = ExtractSegments(reading->scan);
     EXPECT_TRUE(segments.ok()) << segments.status();
     if (!segments.ok()) break;
-    scans.push_back(*std::move(segments));
+    if (!first_truth.has_value()) {
+      first_truth = *reading->true_pose;
+      first_odometry = *reading->odometry_pose;
+    }
+    steps.push_back({*std::move(segments), first_truth->inverse() * *reading->true_pose,
+                     first_odometry->inverse() * *reading->odometry_pose});
   }
+  return steps;
+}
+
+std::vector<SegmentScan> SimulatedScans(const std::string& scenario) {
+  std::vector<SegmentScan> scans;
+  for (SimulatedStep& step : SimulateScenario(scenario)) scans.push_back(std::move(step.segments));
   return scans;
 }
 

@@ -19,7 +19,19 @@ struct RelocalizationCase {
   std::vector<SegmentScan> queries;
 };
 
-// Every scan of a built-in simulator scenario (seeded, deterministic, no people).
+// One simulated scan with the platform's true and odometry poses, both relative to those of the
+// drive's first scan.
+struct SimulatedStep {
+  SegmentScan segments;
+  Pose2 truth;
+  Pose2 odometry;
+};
+
+// Every scan of a built-in simulator scenario (seeded, deterministic, no people); `path_text`,
+// if given, drives another path through the scenario's world (hw/README.md).
+std::vector<SimulatedStep> SimulateScenario(const std::string& scenario,
+                                            const std::string& path_text = "");
+// The same, the segment scans only.
 std::vector<SegmentScan> SimulatedScans(const std::string& scenario);
 // Every laser scan of a CARMEN log, at most `max_scans`; empty (and a test failure) if it cannot
 // be read.
