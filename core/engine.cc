@@ -267,6 +267,29 @@ double SharedFraction(const SegmentScan& test, const SegmentScan& ref,
   return std::min({1.0, test_paired / test_total, ref_paired / ref_total});
 }
 
+// Indices into `refs`, the best place signature score against `scan` first (ties in index
+// order, so that the order is deterministic); the first `keep` of them when 0 < keep < size.
+std::vector<int> RankBySignature(const SegmentScan& scan, std::span<const SegmentScan* const> refs,
+                                 const PlaceSignatureOptions& options, int keep) {
+  const PlaceSignature test = ComputePlaceSignature(scan, options);
+  std::vector<double> score(refs.size());
+  for (size_t k = 0; k < refs.size(); ++k) {
+    score[k] = PlaceSignatureScore(test, ComputePlaceSignature(*refs[k], options), options);
+  }
+  std::vector<int> order(refs.size());
+  for (size_t k = 0; k < refs.size(); ++k) order[k] = static_cast<int>(k);
+  const auto better = [&score](int a, int b) {
+    return score[a] > score[b] || (score[a] == score[b] && a < b);
+  };
+  if (keep > 0 && keep < static_cast<int>(order.size())) {
+    std::partial_sort(order.begin(), order.begin() + keep, order.end(), better);
+    order.resize(keep);
+  } else {
+    std::sort(order.begin(), order.end(), better);
+  }
+  return order;
+}
+
 }  // namespace
 
 EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode) {
@@ -490,22 +513,12 @@ std::optional<PoseHypothesis> Engine::Rejoin(const SegmentScan& scan, FrameId sk
   }
   if (ids.empty()) return std::nullopt;
   if (options_.rejoin_candidates > 0 && static_cast<int>(ids.size()) > options_.rejoin_candidates) {
-    // The likeliest places by their signature, best first (ties in node order).
-    const PlaceSignatureOptions signature_options;
-    const PlaceSignature test = ComputePlaceSignature(scan, signature_options);
-    std::vector<std::pair<double, size_t>> by_score(ids.size());
-    for (size_t k = 0; k < ids.size(); ++k) {
-      by_score[k] = {-PlaceSignatureScore(test, ComputePlaceSignature(*ref_scans[k]),
-                                          signature_options),
-                     k};
-    }
-    const size_t keep = static_cast<size_t>(options_.rejoin_candidates);
-    std::partial_sort(by_score.begin(), by_score.begin() + keep, by_score.end());
+    // The likeliest places by their signature, best first.
     std::vector<NodeId> kept_ids;
     std::vector<const SegmentScan*> kept_scans;
-    for (size_t k = 0; k < keep; ++k) {
-      kept_ids.push_back(ids[by_score[k].second]);
-      kept_scans.push_back(ref_scans[by_score[k].second]);
+    for (int k : RankBySignature(scan, ref_scans, {}, options_.rejoin_candidates)) {
+      kept_ids.push_back(ids[k]);
+      kept_scans.push_back(ref_scans[k]);
     }
     ids = std::move(kept_ids);
     ref_scans = std::move(kept_scans);
@@ -882,25 +895,11 @@ RelocalizationResult Relocalize(const SegmentScan& scan, const GraphMap& map,
   const bool preselect =
       options.max_candidates > 0 && options.max_candidates < static_cast<int>(ids.size());
   if (options.order_by_signature || preselect) {
-    const PlaceSignature test = ComputePlaceSignature(scan, options.signature);
-    std::vector<double> score(ids.size());
-    for (size_t k = 0; k < ids.size(); ++k) {
-      score[k] = PlaceSignatureScore(
-          test, ComputePlaceSignature(map.FindNode(ids[k])->scan, options.signature),
-          options.signature);
-    }
-    // Best score first, ties in node order, so that the order is deterministic.
-    const auto better = [&score](int a, int b) {
-      return score[a] > score[b] || (score[a] == score[b] && a < b);
-    };
-    if (preselect) {
-      std::partial_sort(order.begin(), order.begin() + options.max_candidates, order.end(), better);
-      order.resize(options.max_candidates);
-      // Searched best first, or in node order when only the selection is wanted.
-      if (!options.order_by_signature) std::sort(order.begin(), order.end());
-    } else {
-      std::sort(order.begin(), order.end(), better);
-    }
+    std::vector<const SegmentScan*> all(ids.size());
+    for (size_t k = 0; k < ids.size(); ++k) all[k] = &map.FindNode(ids[k])->scan;
+    order = RankBySignature(scan, all, options.signature, preselect ? options.max_candidates : 0);
+    // Searched best first, or in node order when only the selection is wanted.
+    if (!options.order_by_signature) std::sort(order.begin(), order.end());
   }
   std::vector<const SegmentScan*> refs;
   refs.reserve(order.size());
