@@ -31,6 +31,7 @@
 #include "core/engine.h"
 #include "core/segment_extractor.h"
 #include "hw/carmen_log.h"
+#include "tests/core/relocalization_testing.h"
 
 namespace panoloc::core {
 namespace {
@@ -60,13 +61,6 @@ struct LogCase {
 };
 
 std::ostream& operator<<(std::ostream& os, const LogCase& c) { return os << c.file; }
-
-std::string DataDir() {
-  if (const char* env = std::getenv("PANOLOC_DATA_DIR"); env != nullptr && *env != '\0') {
-    return env;
-  }
-  return PANOLOC_SOURCE_DIR "/../shared/data";
-}
 
 struct Keyframe {
   SegmentScan segments;
@@ -278,7 +272,7 @@ constexpr int kDefaultMaxKeyframes = 1 << 30;
 class FullLogMappingTest : public ::testing::TestWithParam<LogCase> {};
 
 TEST_P(FullLogMappingTest, KeyframeDisplacementsAgreeWithReference) {
-  const std::filesystem::path path = std::filesystem::path(DataDir()) / "radish" / GetParam().file;
+  const std::filesystem::path path = std::filesystem::path(testing::DataDir()) / "radish" / GetParam().file;
   if (!std::filesystem::exists(path)) {
     GTEST_SKIP() << path << " is absent; set PANOLOC_DATA_DIR to the directory holding radish/";
   }

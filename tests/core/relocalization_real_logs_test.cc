@@ -20,13 +20,6 @@ namespace {
 
 constexpr double kDeg = 3.141592653589793 / 180.0;
 
-std::string DataDir() {
-  if (const char* env = std::getenv("PANOLOC_DATA_DIR"); env != nullptr && *env != '\0') {
-    return env;
-  }
-  return PANOLOC_SOURCE_DIR "/../shared/data";
-}
-
 struct RecallBound {
   int k;
   double min_recall;
@@ -45,7 +38,7 @@ std::ostream& operator<<(std::ostream& os, const RecallCase& c) { return os << c
 class FullLogRecallTest : public ::testing::TestWithParam<RecallCase> {};
 
 TEST_P(FullLogRecallTest, PreselectionContainsTheExhaustiveBest) {
-  const std::filesystem::path path = std::filesystem::path(DataDir()) / "radish" / GetParam().file;
+  const std::filesystem::path path = std::filesystem::path(testing::DataDir()) / "radish" / GetParam().file;
   if (!std::filesystem::exists(path)) {
     GTEST_SKIP() << path << " is absent; set PANOLOC_DATA_DIR to the directory holding radish/";
   }

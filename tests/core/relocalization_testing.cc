@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <optional>
 #include <string>
 #include <vector>
@@ -17,6 +18,13 @@
 #include "hw/sim_scanner.h"
 
 namespace panoloc::core::testing {
+
+std::string DataDir() {
+  if (const char* env = std::getenv("PANOLOC_DATA_DIR"); env != nullptr && *env != '\0') {
+    return env;
+  }
+  return PANOLOC_SOURCE_DIR "/../shared/data";
+}
 namespace {
 
 // RecallTable::same_place: the tolerances of "the same place".

@@ -12,6 +12,10 @@
 
 namespace panoloc::core::testing {
 
+// The data directory of the larger evaluations: PANOLOC_DATA_DIR, else ../shared/data beside the
+// source tree. Tests that need it skip when it is absent.
+std::string DataDir();
+
 // A map built by an engine in `options.mode` from `map_scans`, and scans of the same places that
 // did not make it: the queries of a relocalization without a prior.
 struct RelocalizationCase {

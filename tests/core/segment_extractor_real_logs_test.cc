@@ -12,18 +12,12 @@
 
 #include "core/segment_extractor.h"
 #include "hw/carmen_log.h"
+#include "tests/core/relocalization_testing.h"
 
 namespace panoloc::core {
 namespace {
 
 constexpr double kMaxMedianResidualM = 0.02;  // the issue: below 2 cm
-
-std::string DataDir() {
-  if (const char* env = std::getenv("PANOLOC_DATA_DIR"); env != nullptr && *env != '\0') {
-    return env;
-  }
-  return PANOLOC_SOURCE_DIR "/../shared/data";
-}
 
 struct ExtractionSummary {
   int scans = 0;
@@ -92,7 +86,7 @@ INSTANTIATE_TEST_SUITE_P(RadishExcerpts, ExcerptTest,
                                            "freiburg-079-excerpt.log.gz"));
 
 TEST(FullLogTest, ExtractionRunsOnEveryScanOfEveryLog) {
-  const std::filesystem::path dir = std::filesystem::path(DataDir()) / "radish";
+  const std::filesystem::path dir = std::filesystem::path(testing::DataDir()) / "radish";
   if (!std::filesystem::is_directory(dir)) {
     GTEST_SKIP() << dir << " is absent; set PANOLOC_DATA_DIR to the directory holding radish/";
   }
