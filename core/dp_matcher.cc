@@ -109,23 +109,28 @@ struct ShiftFrameStats {
   double sxx = 0.0, syy = 0.0, sxy = 0.0;
 };
 
+// `covariance` may be given in another frame than `mean`: `ex_cov` is ex in that frame.
 ShiftFrameStats InShiftFrame(const Eigen::Vector2d& mean, const Eigen::Matrix2d& covariance,
-                             int num_points, const Eigen::Vector2d& ex) {
+                             int num_points, const Eigen::Vector2d& ex,
+                             const Eigen::Vector2d& ex_cov) {
   const Eigen::Vector2d ey(-ex.y(), ex.x());
+  const Eigen::Vector2d ey_cov(-ex_cov.y(), ex_cov.x());
   const double w = std::max(num_points - 1, 0);
   ShiftFrameStats f;
   f.mx = ex.dot(mean);
   f.my = ey.dot(mean);
-  f.sxx = w * ex.dot(covariance * ex);
-  f.syy = w * ey.dot(covariance * ey);
-  f.sxy = w * ex.dot(covariance * ey);
+  const Eigen::Vector2d cx = covariance * ex_cov;
+  f.sxx = w * ex_cov.dot(cx);
+  f.syy = w * ey_cov.dot(covariance * ey_cov);
+  f.sxy = w * ey_cov.dot(cx);
   return f;
 }
 
-// (5.17) for test segment k after the first lock and reference segment l.
-SecondShift ShiftOfLock(const ShiftFrameStats& k, const ShiftFrameStats& l, double min_angle) {
-  return OptimalSecondShiftInFrame(k.mx - l.mx, k.my - l.my, k.sxx + l.sxx, k.syy + l.syy,
-                                   k.sxy + l.sxy, min_angle);
+// (5.17) for test segment k after the first lock and reference segment l; min_sin is
+// sin(MatcherOptions::min_lock_angle_rad).
+SecondShift ShiftOfLock(const ShiftFrameStats& k, const ShiftFrameStats& l, double min_sin) {
+  return OptimalSecondShiftInFrameSin(k.mx - l.mx, k.my - l.my, k.sxx + l.sxx, k.syy + l.syy,
+                                      k.sxy + l.sxy, min_sin);
 }
 
 // An admitted pair of the current start pair before its cell is modelled.
@@ -162,7 +167,8 @@ class FastMatcher {
         prior_(options.prior),
         statistical_(options.similarity.measure == SimilarityMeasure::kStatistical),
         r_th_(options.similarity.r_th),
-        r2_(options.similarity.r_th * options.similarity.r_th) {
+        r2_(options.similarity.r_th * options.similarity.r_th),
+        min_sin_(std::sin(options.min_lock_angle_rad)) {
     // For every test segment o, the rotations that make each reference segment parallel to it,
     // sorted and repeated at +-2 pi, so that P_ij is found by a window search around phi_ij.
     pair_rotation_.resize(static_cast<size_t>(m_) * n_);
@@ -184,11 +190,14 @@ class FastMatcher {
         rot_p_[static_cast<size_t>(o) * 3 * n_ + k] = list[k].second;
       }
     }
+    std::vector<double> spread_o(m_), spread_p(n_);
+    for (int o = 0; o < m_; ++o) spread_o[o] = MinSpreadRatio(test.segments[o].covariance);
+    for (int p = 0; p < n_; ++p) spread_p[p] = MinSpreadRatio(ref.segments[p].covariance);
     pair_.resize(static_cast<size_t>(m_) * n_);
     for (int o = 0; o < m_; ++o) {
       for (int p = 0; p < n_; ++p) {
-        pair_[static_cast<size_t>(o) * n_ + p] =
-            MakePairConstants(test.segments[o], ref.segments[p]);
+        pair_[static_cast<size_t>(o) * n_ + p] = MakePairConstants(
+            test.segments[o], ref.segments[p], std::max(spread_o[o], spread_p[p]));
       }
     }
     axes_o_.resize(m_);
@@ -268,7 +277,9 @@ class FastMatcher {
     return eig.lambda1 > 0.0 ? std::max(eig.lambda2, 0.0) / eig.lambda1 : 0.0;
   }
 
-  PairConstants MakePairConstants(const LineSegment& so, const LineSegment& sp) const {
+  // r2_min: the larger MinSpreadRatio of the two segments.
+  PairConstants MakePairConstants(const LineSegment& so, const LineSegment& sp,
+                                  double r2_min) const {
     PairConstants pc;
     const double mo = std::max(so.num_points, 0);
     const double mp = std::max(sp.num_points, 0);
@@ -282,7 +293,6 @@ class FastMatcher {
       // q = 1 - r_max / r_th (5.15) with r^2 >= MinSpreadRatio for both segments, whatever the
       // lock. The slack covers the rounding of the rotated covariances (sqrt of an absolute
       // error of 1e-16 lambda_max); the bound only decides what is evaluated, never a value.
-      const double r2_min = std::max(MinSpreadRatio(so.covariance), MinSpreadRatio(sp.covariance));
       pc.q_bound = std::min(1.0, 1.0 - std::sqrt(r2_min) / r_th_ + 1e-6);
     }
     return pc;
@@ -362,15 +372,18 @@ class FastMatcher {
   // quantities of the shift frame (5.17) and of RelaxCell.
   void TransformTest(const FirstLock& first) {
     const Eigen::Matrix2d rot = first.T0.rotation();
+    rot_ = rot;
     const Eigen::Vector2d t0 = first.T0.translation();
+    // The shift frame's axis in the test frame: the covariances need not be turned for it.
+    const Eigen::Vector2d ex_test = rot.transpose() * first.direction;
     for (int o = 0; o < m_; ++o) {
       const LineSegment& seg = test_.segments[o];
       mean0_[o] = t0 + rot * seg.mean;
-      cov0_[o] = rot * seg.covariance * rot.transpose();
       normal0_[o] = rot * seg.v2;
       raxis_o_[o] = rot * axes_o_[o].minor;
       if (!statistical_) alpha0_[o] = NormalizeAngle(std::atan2(normal0_[o].y(), normal0_[o].x()));
-      frame_o_[o] = InShiftFrame(mean0_[o], cov0_[o], seg.num_points, first.direction);
+      frame_o_[o] =
+          InShiftFrame(mean0_[o], seg.covariance, seg.num_points, first.direction, ex_test);
     }
   }
 
@@ -384,7 +397,7 @@ class FastMatcher {
       for (int p = 0; p < n_; ++p) {
         const LineSegment& seg = ref_.segments[p];
         const size_t jp = static_cast<size_t>(j) * n_ + p;
-        frame_pj_[jp] = InShiftFrame(seg.mean, seg.covariance, seg.num_points, u);
+        frame_pj_[jp] = InShiftFrame(seg.mean, seg.covariance, seg.num_points, u, u);
         const Eigen::Vector2d& c = axes_p_[p].minor;
         a1_pj_[jp] = c.dot(u);
         b1_pj_[jp] = -c.y() * u.x() + c.x() * u.y();
@@ -483,6 +496,7 @@ class FastMatcher {
   // rotation-invariant bound rules the start pair out. With `relaxed`, only cells whose relaxed
   // support overlaps [s_lo, s_hi] are modelled: the others have q = 0 at every shift in it.
   int BuildExactCells(int ad_a, bool relaxed, double s_lo, double s_hi) {
+    for (int o = 0; o < m_; ++o) cov0_[o] = rot_ * test_.segments[o].covariance * rot_.transpose();
     cells_.clear();
     cell_of_.assign(admitted_.size(), -1);
     int cell_a = -1;
@@ -692,7 +706,7 @@ class FastMatcher {
       if (relaxed_[b].Dead()) continue;
       if (!matcher_internal::LockOrderValid(cyclic_, i, j, ab.o, ab.p)) continue;
       const SecondShift shift =
-          ShiftOfLock(frame_o_[ab.o], frame_p_[ab.p], options_.min_lock_angle_rad);  // (5.17)
+          ShiftOfLock(frame_o_[ab.o], frame_p_[ab.p], min_sin_);  // (5.17)
       const double s = -shift.xi_m;
       // The start pair and the second lock must themselves have q > 0 to be on a path.
       if (!ra.Contains(s) || !relaxed_[b].Contains(s)) continue;
@@ -944,7 +958,7 @@ class FastMatcher {
       if (cells_[b].o != lock.k || cells_[b].p != lock.l) continue;
       const Cell& cb = cells_[b];
       const SecondShift shift =
-          ShiftOfLock(frame_o_[cb.o], frame_p_[cb.p], options_.min_lock_angle_rad);
+          ShiftOfLock(frame_o_[cb.o], frame_p_[cb.p], min_sin_);
       EvaluateLock(cell_a, b, -shift.xi_m, -kInf, path);
       return;
     }
@@ -959,6 +973,7 @@ class FastMatcher {
   const matcher_internal::PriorGate prior_;
   const bool statistical_;
   const double r_th_, r2_;
+  const double min_sin_;  // sin(min_lock_angle_rad)
 
   // Per test segment o, the rotations PairRotation(o, p) of all p, repeated at +-2 pi and
   // sorted (rot_key_), with their p (rot_p_): P_ij is a window search around phi_ij.
@@ -992,6 +1007,7 @@ class FastMatcher {
   std::vector<Relaxed> relaxed_;          // parallel to admitted_
   std::vector<int> cell_of_;              // admitted_ index -> cells_ index or -1
   Eigen::Vector2d dir_ = Eigen::Vector2d::UnitY();  // shift direction of the current first lock
+  Eigen::Matrix2d rot_ = Eigen::Matrix2d::Identity();  // its rotation
   std::vector<unsigned> stamp_o_, stamp_p_;
   std::vector<double> max_o_, max_p_;
   unsigned stamp_ = 0;
