@@ -542,24 +542,95 @@ class FastMatcher {
     return cell_a;
   }
 
-  // Per-lock bounds over locks_ (sorted by s): bound_[x] = the sum of w over the intervals
-  // given to AddToLocks that contain locks_[x].s. Every cell of a lock's path has q > 0 at its
-  // s, so the sum over the cells whose support contains s bounds Q_max,ijkl (5.24).
+  // Per-lock bounds over locks_ (sorted by s). Every cell of a lock's path has q > 0 at its s,
+  // and a path uses each test and each reference segment at most once, so Q_max,ijkl (5.24) is
+  // at most the sum over the test segments o of the largest weight among the supports of cells
+  // (o, .) that contain s, and the same over the reference segments. bound_[x] is the smaller
+  // of the two sums for locks_[x]. A cell may give AddToLocks several disjoint supports;
+  // a support that contains at least half of the locks counts as if it contained all of them,
+  // which only loosens the bound.
   void ResetLockBounds() {
     lock_s_.resize(locks_.size());
     for (size_t x = 0; x < locks_.size(); ++x) lock_s_[x] = locks_[x].s;
-    bound_.assign(locks_.size() + 1, 0.0);
+    items_.clear();
   }
-  void AddToLocks(double lo, double hi, double w) {
-    if (!(lo <= hi) || lock_s_.empty() || hi < lock_s_.front() || lo > lock_s_.back()) return;
-    const auto first = std::lower_bound(lock_s_.begin(), lock_s_.end(), lo);
-    const auto last = std::upper_bound(first, lock_s_.end(), hi);
-    bound_[first - lock_s_.begin()] += w;
-    bound_[last - lock_s_.begin()] -= w;
+  void AddToLocks(double lo, double hi, double w, int o, int p) {
+    if (!(lo <= hi) || !(w > 0.0) || lock_s_.empty() || hi < lock_s_.front() ||
+        lo > lock_s_.back()) {
+      return;
+    }
+    const int count = static_cast<int>(lock_s_.size());
+    const int first =
+        lo <= lock_s_.front()
+            ? 0
+            : static_cast<int>(std::lower_bound(lock_s_.begin(), lock_s_.end(), lo) -
+                               lock_s_.begin());
+    const int last = hi >= lock_s_.back()
+                         ? count
+                         : static_cast<int>(std::upper_bound(lock_s_.begin() + first,
+                                                             lock_s_.end(), hi) -
+                                            lock_s_.begin());
+    if (first < last) items_.push_back({first, last, w, o, p});
   }
   void FinishLockBounds() {
-    for (size_t x = 1; x < locks_.size(); ++x) bound_[x] += bound_[x - 1];
+    const int count = static_cast<int>(lock_s_.size());
+    const auto is_long = [count](const Item& it) { return 2 * (it.last - it.first) >= count; };
+    // Per segment, the largest weight of its long supports.
+    base_o_.assign(m_, 0.0);
+    base_p_.assign(n_, 0.0);
+    for (const Item& it : items_) {
+      if (!is_long(it)) continue;
+      base_o_[it.o] = std::max(base_o_[it.o], it.w);
+      base_p_[it.p] = std::max(base_p_[it.p], it.w);
+    }
+    double sum_o = 0.0, sum_p = 0.0;
+    for (double b : base_o_) sum_o += b;
+    for (double b : base_p_) sum_p += b;
+    // Per lock and segment, the largest excess of a short support over that base, kept in
+    // (segment, lock) tables that a stamp marks as current.
+    row_add_.assign(count, 0.0);
+    col_add_.assign(count, 0.0);
+    const size_t table = static_cast<size_t>(std::max(m_, n_)) * count;
+    if (excess_o_.size() < table) {
+      excess_o_.resize(table);
+      excess_p_.resize(table);
+      excess_stamp_o_.resize(table, 0);
+      excess_stamp_p_.resize(table, 0);
+    }
+    ++excess_stamp_;
+    for (const Item& it : items_) {
+      if (is_long(it)) continue;
+      const double wo = it.w - base_o_[it.o];
+      const double wp = it.w - base_p_[it.p];
+      const size_t ro = static_cast<size_t>(it.o) * count;
+      const size_t rp = static_cast<size_t>(it.p) * count;
+      for (int x = it.first; x < it.last; ++x) {
+        if (wo > 0.0) {
+          if (excess_stamp_o_[ro + x] != excess_stamp_) {
+            excess_stamp_o_[ro + x] = excess_stamp_;
+            excess_o_[ro + x] = 0.0;
+          }
+          if (wo > excess_o_[ro + x]) {
+            row_add_[x] += wo - excess_o_[ro + x];
+            excess_o_[ro + x] = wo;
+          }
+        }
+        if (wp > 0.0) {
+          if (excess_stamp_p_[rp + x] != excess_stamp_) {
+            excess_stamp_p_[rp + x] = excess_stamp_;
+            excess_p_[rp + x] = 0.0;
+          }
+          if (wp > excess_p_[rp + x]) {
+            col_add_[x] += wp - excess_p_[rp + x];
+            excess_p_[rp + x] = wp;
+          }
+        }
+      }
+    }
+    bound_.resize(count);
+    for (int x = 0; x < count; ++x) bound_[x] = std::min(sum_o + row_add_[x], sum_p + col_add_[x]);
   }
+
   bool BoundMayReach(size_t x) const {
     // Slack for the rounding of the running sums.
     return bound_[x] * (1.0 + 1e-9) + 1e-9 >= Threshold();
@@ -751,10 +822,11 @@ class FastMatcher {
       return x.s < y.s;  // the order only affects how early the bound prunes
     });
     ResetLockBounds();
-    for (const Relaxed& r : relaxed_) {
+    for (size_t k = 0; k < admitted_.size(); ++k) {
+      const Relaxed& r = relaxed_[k];
       if (r.Dead()) continue;
-      AddToLocks(r.lo1, r.hi1, r.q_bound);
-      AddToLocks(r.lo2, r.hi2, r.q_bound);
+      AddToLocks(r.lo1, r.hi1, r.q_bound, admitted_[k].o, admitted_[k].p);
+      AddToLocks(r.lo2, r.hi2, r.q_bound, admitted_[k].o, admitted_[k].p);
     }
     FinishLockBounds();
     size_t kept = 0;
@@ -781,7 +853,7 @@ class FastMatcher {
     locks_.resize(kept);
     if (locks_.empty()) return;
     ResetLockBounds();
-    for (const Cell& c : cells_) AddToLocks(c.lo, c.hi, c.q_ub);
+    for (const Cell& c : cells_) AddToLocks(c.lo, c.hi, c.q_ub, c.o, c.p);
     FinishLockBounds();
     for (size_t x = 0; x < locks_.size(); ++x) {
       if (!BoundMayReach(x)) continue;
@@ -995,6 +1067,18 @@ class FastMatcher {
   };
   std::vector<PendingLock> locks_;
   std::vector<double> lock_s_, bound_;
+  // A support of a cell as a range [first, last) of locks_, with its weight (an upper bound of
+  // the cell's q) and the cell's segments.
+  struct Item {
+    int first = 0, last = 0;
+    double w = 0.0;
+    int o = 0, p = 0;
+  };
+  std::vector<Item> items_;
+  std::vector<double> base_o_, base_p_, row_add_, col_add_;
+  std::vector<double> excess_o_, excess_p_;
+  std::vector<unsigned> excess_stamp_o_, excess_stamp_p_;
+  unsigned excess_stamp_ = 0;
   std::vector<SegmentAxes> axes_o_, axes_p_;
   std::vector<double> cm_p_, tm_p_;  // c . m_p and c_perp . m_p per reference segment
   // Per (j, p): the shift frame of p, c . u and c_perp . u for u = v1_j; the pointers select j.
