@@ -49,13 +49,19 @@ core::SegmentScan Render(const hw::PolygonWorld& world, const core::Pose2& pose,
   return *segs;
 }
 
-// Deterministically searches for scans with exactly kSegments segments around `center`.
+// Deterministically searches for scans with exactly kSegments segments: anywhere in the room,
+// or, with `near`, within 0.5 m and 10 degrees of it.
 core::SegmentScan ScanWithSegments(const hw::PolygonWorld& world, uint64_t seed,
-                                   core::Pose2* pose_out) {
+                                   core::Pose2* pose_out,
+                                   const core::Pose2* near = nullptr) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> ux(1.0, 9.0), uy(1.0, 5.8), ua(-kPi, kPi);
+  std::uniform_real_distribution<double> dxy(-0.35, 0.35), da(-kPi / 18.0, kPi / 18.0);
   for (int attempt = 0; attempt < 10000; ++attempt) {
-    const core::Pose2 pose(ux(rng), uy(rng), ua(rng));
+    const core::Pose2 pose =
+        near == nullptr ? core::Pose2(ux(rng), uy(rng), ua(rng))
+                        : core::Pose2(near->x() + dxy(rng), near->y() + dxy(rng),
+                                      core::NormalizeAngle(near->phi() + da(rng)));
     core::SegmentScan scan = Render(world, pose, rng);
     if (scan.size() == kSegments) {
       if (pose_out != nullptr) *pose_out = pose;
@@ -68,11 +74,14 @@ core::SegmentScan ScanWithSegments(const hw::PolygonWorld& world, uint64_t seed,
 
 struct Fixture {
   core::SegmentScan test;
-  std::vector<core::SegmentScan> refs;
+  std::vector<core::SegmentScan> refs;  // anywhere in the room
+  core::SegmentScan nearby;             // within 0.5 m and 10 degrees of the test pose
   Fixture() {
     const hw::PolygonWorld world = BenchRoom();
-    test = ScanWithSegments(world, 1, nullptr);
+    core::Pose2 test_pose;
+    test = ScanWithSegments(world, 1, &test_pose);
     for (uint64_t t = 0; t < 20; ++t) refs.push_back(ScanWithSegments(world, 100 + t, nullptr));
+    nearby = ScanWithSegments(world, 7, nullptr, &test_pose);
   }
 };
 
@@ -96,6 +105,32 @@ void BM_MatchScans20x20(benchmark::State& state) {
   state.counters["modelled"] = static_cast<double>(r.stats.modelled_start_pairs);
 }
 BENCHMARK(BM_MatchScans20x20)->Unit(benchmark::kMillisecond);
+
+// The tracking case: the reference was recorded near the test pose (as the engine's nearest
+// nodes are), so the true match dominates and the bounds prune more.
+void BM_MatchScansNearby20x20(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  const core::MatcherOptions options;
+  for (auto _ : state) {
+    core::MatchResult r = core::MatchScans(f.test, f.nearby, options);
+    benchmark::DoNotOptimize(r);
+  }
+  const core::MatchResult r = core::MatchScans(f.test, f.nearby, options);
+  state.counters["Q_max"] = r.q_max();
+  state.counters["locks"] = static_cast<double>(r.stats.locks);
+  state.counters["modelled"] = static_cast<double>(r.stats.modelled_start_pairs);
+}
+BENCHMARK(BM_MatchScansNearby20x20)->Unit(benchmark::kMillisecond);
+
+void BM_MatchScansExhaustiveNearby20x20(benchmark::State& state) {
+  const Fixture& f = GetFixture();
+  const core::MatcherOptions options;
+  for (auto _ : state) {
+    core::MatchResult r = core::MatchScansExhaustive(f.test, f.nearby, options);
+    benchmark::DoNotOptimize(r);
+  }
+}
+BENCHMARK(BM_MatchScansExhaustiveNearby20x20)->Unit(benchmark::kMillisecond)->Iterations(1);
 
 void BM_MatchScansExhaustive20x20(benchmark::State& state) {
   const Fixture& f = GetFixture();

@@ -221,8 +221,6 @@ class FastMatcher {
     frame_o_.resize(m_);
     normal0_.resize(m_);
     alpha0_.resize(m_);
-    stamp_o_.assign(m_, 0);
-    stamp_p_.assign(n_, 0);
     max_o_.assign(m_, 0.0);
     max_p_.assign(n_, 0.0);
     cells_.reserve(static_cast<size_t>(m_) * n_);
@@ -329,7 +327,7 @@ class FastMatcher {
     const double phi = pair_rotation_[static_cast<size_t>(i) * n_ + j];
     const double gate = options_.angle_gate_rad;
     const double slack = 1e-9;
-    ++stamp_;
+    ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
     int ad_a = -1;
     const double key_lo = phi - gate - slack, key_hi = phi + gate + slack;
@@ -353,10 +351,6 @@ class FastMatcher {
         admitted_.push_back({o, p, ro, rp});
         const double qb = pair_[op].q_bound;
         row_max = std::max(row_max, qb);
-        if (stamp_p_[p] != stamp_) {
-          stamp_p_[p] = stamp_;
-          max_p_[p] = 0.0;
-        }
         if (qb > max_p_[p]) {
           sum_p += qb - max_p_[p];
           max_p_[p] = qb;
@@ -518,17 +512,9 @@ class FastMatcher {
     if (cell_a < 0) return -1;
 
     // The same bound with the exact q_ub of the modelled cells.
-    ++stamp_;
+    ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
     for (const Cell& c : cells_) {
-      if (stamp_o_[c.o] != stamp_) {
-        stamp_o_[c.o] = stamp_;
-        max_o_[c.o] = 0.0;
-      }
-      if (stamp_p_[c.p] != stamp_) {
-        stamp_p_[c.p] = stamp_;
-        max_p_[c.p] = 0.0;
-      }
       if (c.q_ub > max_o_[c.o]) {
         sum_o += c.q_ub - max_o_[c.o];
         max_o_[c.o] = c.q_ub;
@@ -629,6 +615,12 @@ class FastMatcher {
     }
     bound_.resize(count);
     for (int x = 0; x < count; ++x) bound_[x] = std::min(sum_o + row_add_[x], sum_p + col_add_[x]);
+  }
+
+  // Zeroes the per-segment maxima of the row and column bounds.
+  void ResetMaxima() {
+    std::fill(max_o_.begin(), max_o_.end(), 0.0);
+    std::fill(max_p_.begin(), max_p_.end(), 0.0);
   }
 
   bool BoundMayReach(size_t x) const {
@@ -792,21 +784,13 @@ class FastMatcher {
         s_min = std::min(s_min, lock.s);
         s_max = std::max(s_max, lock.s);
       }
-      ++stamp_;
+      ResetMaxima();
       double sum_o = 0.0, sum_p = 0.0;
       for (size_t k = 0; k < admitted_.size(); ++k) {
         const Relaxed& r = relaxed_[k];
         if (!r.Overlaps(s_min, s_max)) continue;
         const Admission& ad = admitted_[k];
         const double qb = r.q_bound;
-        if (stamp_o_[ad.o] != stamp_) {
-          stamp_o_[ad.o] = stamp_;
-          max_o_[ad.o] = 0.0;
-        }
-        if (stamp_p_[ad.p] != stamp_) {
-          stamp_p_[ad.p] = stamp_;
-          max_p_[ad.p] = 0.0;
-        }
         if (qb > max_o_[ad.o]) {
           sum_o += qb - max_o_[ad.o];
           max_o_[ad.o] = qb;
@@ -888,7 +872,7 @@ class FastMatcher {
 
     // Active cells of R0 (linear only), R1 and R2 (5.26), in DP order, with their q.
     active_.clear();
-    ++stamp_;
+    ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
     for (int idx = 0; idx < static_cast<int>(cells_.size()); ++idx) {
       const Cell& c = cells_[idx];
@@ -906,14 +890,6 @@ class FastMatcher {
       const double q = Eval(c, s);
       if (!(q > 0.0)) continue;  // dropout
       active_.push_back({idx, c.ro, c.rp, region, q, 0.0, kPredNone});
-      if (stamp_o_[c.o] != stamp_) {
-        stamp_o_[c.o] = stamp_;
-        max_o_[c.o] = 0.0;
-      }
-      if (stamp_p_[c.p] != stamp_) {
-        stamp_p_[c.p] = stamp_;
-        max_p_[c.p] = 0.0;
-      }
       if (q > max_o_[c.o]) {
         sum_o += q - max_o_[c.o];
         max_o_[c.o] = q;
@@ -1092,9 +1068,7 @@ class FastMatcher {
   std::vector<int> cell_of_;              // admitted_ index -> cells_ index or -1
   Eigen::Vector2d dir_ = Eigen::Vector2d::UnitY();  // shift direction of the current first lock
   Eigen::Matrix2d rot_ = Eigen::Matrix2d::Identity();  // its rotation
-  std::vector<unsigned> stamp_o_, stamp_p_;
   std::vector<double> max_o_, max_p_;
-  unsigned stamp_ = 0;
   double best_q_ = 0.0;
   MatchStats stats_;
 };
