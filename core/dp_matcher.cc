@@ -29,6 +29,21 @@ constexpr double kPi = std::numbers::pi;
 // widening them never changes a result, it only keeps rounding from dropping a cell.
 double Widen(double x) { return 1e-9 * (1.0 + std::abs(x)); }
 
+// The first index x in [0, n) with a[x] >= v (Less: a[x] < v fails), or n; with `upper`, the
+// first with a[x] > v. Branch-free, because the searches over sorted shifts and rotations are
+// unpredictable and a mispredicted step costs more than the whole comparison.
+template <bool upper>
+size_t BranchlessBound(const double* a, size_t n, double v) {
+  if (n == 0) return 0;
+  const double* base = a;
+  while (n > 1) {
+    const size_t half = n / 2;
+    base = (upper ? base[half] <= v : base[half] < v) ? base + half : base;
+    n -= half;
+  }
+  return static_cast<size_t>(base - a) + ((upper ? *base <= v : *base < v) ? 1 : 0);
+}
+
 // One cell (o, p) of P_ij, modelled as a function of the remaining shift s along l_j: after the
 // first lock the test segment o has mean m0 + s u and a fixed covariance, so every quantity of
 // (5.10)-(5.15) is either constant in s or, for b_go and b_gp (5.14), linear in it. q > 0 only
@@ -336,7 +351,7 @@ class FastMatcher {
       const double* keys = &rot_key_[static_cast<size_t>(o) * len];
       const int* ps = &rot_p_[static_cast<size_t>(o) * len];
       double row_max = 0.0;
-      for (size_t k = std::lower_bound(keys, keys + len, key_lo) - keys;
+      for (size_t k = BranchlessBound<false>(keys, len, key_lo);
            k < len && keys[k] <= key_hi; ++k) {
         const int p = ps[k];
         const size_t op = static_cast<size_t>(o) * n_ + p;
@@ -545,17 +560,9 @@ class FastMatcher {
         lo > lock_s_.back()) {
       return;
     }
-    const int count = static_cast<int>(lock_s_.size());
-    const int first =
-        lo <= lock_s_.front()
-            ? 0
-            : static_cast<int>(std::lower_bound(lock_s_.begin(), lock_s_.end(), lo) -
-                               lock_s_.begin());
-    const int last = hi >= lock_s_.back()
-                         ? count
-                         : static_cast<int>(std::upper_bound(lock_s_.begin() + first,
-                                                             lock_s_.end(), hi) -
-                                            lock_s_.begin());
+    const size_t count = lock_s_.size();
+    const int first = static_cast<int>(BranchlessBound<false>(lock_s_.data(), count, lo));
+    const int last = static_cast<int>(BranchlessBound<true>(lock_s_.data(), count, hi));
     if (first < last) items_.push_back({first, last, w, o, p});
   }
   void FinishLockBounds() {
