@@ -84,11 +84,14 @@ struct PairConstants {
 struct Relaxed {
   double lo1 = -kInf, hi1 = kInf, lo2 = kInf, hi2 = -kInf;
   double q_bound = 1.0;
-  bool Contains(double s) const { return (s >= lo1 && s <= hi1) || (s >= lo2 && s <= hi2); }
-  bool Overlaps(double lo, double hi) const {
-    return (lo1 <= hi && hi1 >= lo) || (lo2 <= hi && hi2 >= lo);
+  // Non-short-circuit & and |: the outcomes are data-dependent, so branches would mispredict.
+  bool Contains(double s) const {
+    return ((s >= lo1) & (s <= hi1)) | ((s >= lo2) & (s <= hi2));
   }
-  bool Dead() const { return !(lo1 <= hi1) && !(lo2 <= hi2); }
+  bool Overlaps(double lo, double hi) const {
+    return ((lo1 <= hi) & (hi1 >= lo)) | ((lo2 <= hi) & (hi2 >= lo));
+  }
+  bool Dead() const { return !(lo1 <= hi1) & !(lo2 <= hi2); }
   void Kill() {
     lo1 = lo2 = kInf;
     hi1 = hi2 = -kInf;
@@ -358,7 +361,8 @@ class FastMatcher {
         if (!matcher_internal::Admitted(pair_rotation_[op], phi, gate)) continue;  // (5.2)
         int rp = p;
         if (cyclic_) {
-          rp = p >= j ? p - j : p - j + n_;
+          rp = p - j;
+          rp += rp < 0 ? n_ : 0;
           // In cyclic mode a cell in row or column 0 other than (i, j) lies on no path.
           if ((ro == 0) != (rp == 0)) continue;
         }
@@ -366,10 +370,9 @@ class FastMatcher {
         admitted_.push_back({o, p, ro, rp});
         const double qb = pair_[op].q_bound;
         row_max = std::max(row_max, qb);
-        if (qb > max_p_[p]) {
-          sum_p += qb - max_p_[p];
-          max_p_[p] = qb;
-        }
+        const double col_max = std::max(max_p_[p], qb);
+        sum_p += col_max - max_p_[p];
+        max_p_[p] = col_max;
       }
       sum_o += row_max;
     }
@@ -496,8 +499,7 @@ class FastMatcher {
       unconstrained.q_bound = r.q_bound;
       return unconstrained;
     }
-    if (!(r.lo1 <= r.hi1) && !(r.lo2 <= r.hi2)) r.Kill();
-    return r;
+    return r;  // both intervals empty: Dead()
   }
 
   // Models the admitted cells exactly into cells_ (in admitted_ order, i.e. DP order) and
@@ -580,45 +582,36 @@ class FastMatcher {
     for (double b : base_o_) sum_o += b;
     for (double b : base_p_) sum_p += b;
     // Per lock and segment, the largest excess of a short support over that base, kept in
-    // (segment, lock) tables that a stamp marks as current.
+    // (segment, lock) tables.
     row_add_.assign(count, 0.0);
     col_add_.assign(count, 0.0);
     const size_t table = static_cast<size_t>(std::max(m_, n_)) * count;
     if (excess_o_.size() < table) {
-      excess_o_.resize(table);
-      excess_p_.resize(table);
-      excess_stamp_o_.resize(table, 0);
-      excess_stamp_p_.resize(table, 0);
+      excess_o_.assign(table, 0.0);
+      excess_p_.assign(table, 0.0);
     }
-    ++excess_stamp_;
+    // Branch-free maxima (a weight at or below the base adds nothing); the tables are zero
+    // between calls.
     for (const Item& it : items_) {
       if (is_long(it)) continue;
       const double wo = it.w - base_o_[it.o];
       const double wp = it.w - base_p_[it.p];
-      const size_t ro = static_cast<size_t>(it.o) * count;
-      const size_t rp = static_cast<size_t>(it.p) * count;
+      double* eo = &excess_o_[static_cast<size_t>(it.o) * count];
+      double* ep = &excess_p_[static_cast<size_t>(it.p) * count];
       for (int x = it.first; x < it.last; ++x) {
-        if (wo > 0.0) {
-          if (excess_stamp_o_[ro + x] != excess_stamp_) {
-            excess_stamp_o_[ro + x] = excess_stamp_;
-            excess_o_[ro + x] = 0.0;
-          }
-          if (wo > excess_o_[ro + x]) {
-            row_add_[x] += wo - excess_o_[ro + x];
-            excess_o_[ro + x] = wo;
-          }
-        }
-        if (wp > 0.0) {
-          if (excess_stamp_p_[rp + x] != excess_stamp_) {
-            excess_stamp_p_[rp + x] = excess_stamp_;
-            excess_p_[rp + x] = 0.0;
-          }
-          if (wp > excess_p_[rp + x]) {
-            col_add_[x] += wp - excess_p_[rp + x];
-            excess_p_[rp + x] = wp;
-          }
-        }
+        const double no = std::max(eo[x], wo);
+        row_add_[x] += no - eo[x];
+        eo[x] = no;
+        const double np = std::max(ep[x], wp);
+        col_add_[x] += np - ep[x];
+        ep[x] = np;
       }
+    }
+    for (const Item& it : items_) {
+      if (is_long(it)) continue;
+      double* eo = &excess_o_[static_cast<size_t>(it.o) * count];
+      double* ep = &excess_p_[static_cast<size_t>(it.p) * count];
+      for (int x = it.first; x < it.last; ++x) eo[x] = ep[x] = 0.0;
     }
     bound_.resize(count);
     for (int x = 0; x < count; ++x) bound_[x] = std::min(sum_o + row_add_[x], sum_p + col_add_[x]);
@@ -928,11 +921,10 @@ class FastMatcher {
         int pred = base_pred;
         for (int y = 0; y < x; ++y) {
           const Active& cy = active_[y];
-          if (cy.region != region || cy.ro >= cx.ro || cy.rp >= cx.rp) continue;
-          if (cy.Q > best) {
-            best = cy.Q;
-            pred = y;
-          }
+          const bool better = (cy.region == region) & (cy.ro < cx.ro) & (cy.rp < cx.rp) &
+                              (cy.Q > best);
+          best = better ? cy.Q : best;
+          pred = better ? y : pred;
         }
         cx.Q = best + cx.q;
         cx.pred = pred;
@@ -1060,8 +1052,6 @@ class FastMatcher {
   std::vector<Item> items_;
   std::vector<double> base_o_, base_p_, row_add_, col_add_;
   std::vector<double> excess_o_, excess_p_;
-  std::vector<unsigned> excess_stamp_o_, excess_stamp_p_;
-  unsigned excess_stamp_ = 0;
   std::vector<SegmentAxes> axes_o_, axes_p_;
   std::vector<double> cm_p_, tm_p_;  // c . m_p and c_perp . m_p per reference segment
   // Per (j, p): the shift frame of p, c . u and c_perp . u for u = v1_j; the pointers select j.
