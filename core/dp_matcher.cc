@@ -241,6 +241,8 @@ class FastMatcher {
     alpha0_.resize(m_);
     max_o_.assign(m_, 0.0);
     max_p_.assign(n_, 0.0);
+    lock_max_o_.assign(m_, 0.0);
+    lock_max_p_.assign(n_, 0.0);
     cells_.reserve(static_cast<size_t>(m_) * n_);
     admitted_.reserve(static_cast<size_t>(m_) * n_);
     locks_.reserve(static_cast<size_t>(m_) * n_);
@@ -762,19 +764,29 @@ class FastMatcher {
     const Relaxed& ra = relaxed_[ad_a];
     if (ra.Dead()) return;
     // The second locks (k, l) in P_ij \ {(i, j)}: their shifts xi_kl (5.17) and transforms.
-    locks_.clear();
+    // Written always and kept when valid, without branches on the data-dependent tests.
+    locks_.resize(admitted_.size());
+    int num_locks = 0;
     for (int b = 0; b < static_cast<int>(admitted_.size()); ++b) {
-      if (b == ad_a) continue;
       const Admission& ab = admitted_[b];
-      if (relaxed_[b].Dead()) continue;
-      if (!matcher_internal::LockOrderValid(cyclic_, i, j, ab.o, ab.p)) continue;
       const SecondShift shift =
           ShiftOfLock(frame_o_[ab.o], frame_p_[ab.p], min_sin_);  // (5.17)
       const double s = -shift.xi_m;
       // The start pair and the second lock must themselves have q > 0 to be on a path.
-      if (!ra.Contains(s) || !relaxed_[b].Contains(s)) continue;
-      if (prior_.active() && !prior_.Passes(matcher_internal::LockTransform(first, s))) continue;
-      locks_.push_back({b, s});
+      const bool valid = (b != ad_a) & ra.Contains(s) & relaxed_[b].Contains(s) &
+                         matcher_internal::LockOrderValid(cyclic_, i, j, ab.o, ab.p);
+      locks_[num_locks] = {b, s};
+      num_locks += valid ? 1 : 0;
+    }
+    locks_.resize(num_locks);
+    if (prior_.active()) {
+      size_t kept_by_prior = 0;
+      for (const PendingLock& lock : locks_) {
+        if (prior_.Passes(matcher_internal::LockTransform(first, lock.s))) {
+          locks_[kept_by_prior++] = lock;
+        }
+      }
+      locks_.resize(kept_by_prior);
     }
     if (locks_.empty()) return;
     // Rows and columns once more, now with the cells whose support reaches the locks' shifts.
@@ -788,17 +800,14 @@ class FastMatcher {
       double sum_o = 0.0, sum_p = 0.0;
       for (size_t k = 0; k < admitted_.size(); ++k) {
         const Relaxed& r = relaxed_[k];
-        if (!r.Overlaps(s_min, s_max)) continue;
         const Admission& ad = admitted_[k];
-        const double qb = r.q_bound;
-        if (qb > max_o_[ad.o]) {
-          sum_o += qb - max_o_[ad.o];
-          max_o_[ad.o] = qb;
-        }
-        if (qb > max_p_[ad.p]) {
-          sum_p += qb - max_p_[ad.p];
-          max_p_[ad.p] = qb;
-        }
+        const double qb = r.Overlaps(s_min, s_max) ? r.q_bound : 0.0;
+        const double mo = std::max(max_o_[ad.o], qb);
+        sum_o += mo - max_o_[ad.o];
+        max_o_[ad.o] = mo;
+        const double mp = std::max(max_p_[ad.p], qb);
+        sum_p += mp - max_p_[ad.p];
+        max_p_[ad.p] = mp;
       }
       if (std::min(sum_o, sum_p) * (1.0 + 1e-9) + 1e-9 < Threshold()) return;
     }
@@ -871,33 +880,42 @@ class FastMatcher {
     const int ao = lo_cell.ro, ap = lo_cell.rp, bo = hi_cell.ro, bp = hi_cell.rp;
 
     // Active cells of R0 (linear only), R1 and R2 (5.26), in DP order, with their q.
-    active_.clear();
-    ResetMaxima();
-    double sum_o = 0.0, sum_p = 0.0;
+    // The selection is computed without branches (write always, advance when kept): which
+    // cells pass is data-dependent.
+    active_.resize(cells_.size());
+    int kept = 0;
     for (int idx = 0; idx < static_cast<int>(cells_.size()); ++idx) {
       const Cell& c = cells_[idx];
-      if (s < c.lo || s > c.hi || idx == cell_a || idx == cell_b) continue;
-      int region;
-      if (c.ro < ao && c.rp < ap) {
-        region = 0;
-      } else if (c.ro > ao && c.ro < bo && c.rp > ap && c.rp < bp) {
-        region = 1;
-      } else if (c.ro > bo && c.rp > bp) {
-        region = 2;
-      } else {
-        continue;
-      }
+      const bool r0 = (c.ro < ao) & (c.rp < ap);
+      const bool r1 = (c.ro > ao) & (c.ro < bo) & (c.rp > ap) & (c.rp < bp);
+      const bool r2 = (c.ro > bo) & (c.rp > bp);
+      const bool keep = (s >= c.lo) & (s <= c.hi) & (idx != cell_a) & (idx != cell_b) &
+                        (r0 | r1 | r2);
+      active_[kept] = {idx, c.ro, c.rp, static_cast<int>(r1) + 2 * static_cast<int>(r2), 0.0,
+                       0.0, kPredNone};
+      kept += keep ? 1 : 0;
+    }
+    int count_active = 0;
+    double sum_o = 0.0, sum_p = 0.0;
+    for (int x = 0; x < kept; ++x) {
+      const Active& ax = active_[x];
+      const Cell& c = cells_[ax.cell];
       const double q = Eval(c, s);
-      if (!(q > 0.0)) continue;  // dropout
-      active_.push_back({idx, c.ro, c.rp, region, q, 0.0, kPredNone});
-      if (q > max_o_[c.o]) {
-        sum_o += q - max_o_[c.o];
-        max_o_[c.o] = q;
-      }
-      if (q > max_p_[c.p]) {
-        sum_p += q - max_p_[c.p];
-        max_p_[c.p] = q;
-      }
+      active_[count_active] = ax;
+      active_[count_active].q = q;
+      count_active += q > 0.0 ? 1 : 0;  // dropouts are left out
+      const double q_pos = q > 0.0 ? q : 0.0;
+      const double mo = std::max(lock_max_o_[c.o], q_pos);
+      sum_o += mo - lock_max_o_[c.o];
+      lock_max_o_[c.o] = mo;
+      const double mp = std::max(lock_max_p_[c.p], q_pos);
+      sum_p += mp - lock_max_p_[c.p];
+      lock_max_p_[c.p] = mp;
+    }
+    active_.resize(count_active);
+    for (const Active& ax : active_) {
+      lock_max_o_[cells_[ax.cell].o] = 0.0;
+      lock_max_p_[cells_[ax.cell].p] = 0.0;
     }
     // Exact bound: a path holds both locks and uses each segment at most once.
     if (q_lo + q_hi + std::min(sum_o, sum_p) < tau) return 0.0;
@@ -1066,6 +1084,8 @@ class FastMatcher {
   Eigen::Vector2d dir_ = Eigen::Vector2d::UnitY();  // shift direction of the current first lock
   Eigen::Matrix2d rot_ = Eigen::Matrix2d::Identity();  // its rotation
   std::vector<double> max_o_, max_p_;
+  // EvaluateLock's per-segment maxima: zero between calls (it clears what it set).
+  std::vector<double> lock_max_o_, lock_max_p_;
   double best_q_ = 0.0;
   MatchStats stats_;
 };
