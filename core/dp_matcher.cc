@@ -49,6 +49,7 @@ size_t BranchlessBound(const double* a, size_t n, double v) {
 // (5.10)-(5.15) is either constant in s or, for b_go and b_gp (5.14), linear in it. q > 0 only
 // for s in [lo, hi] (a superset of the exact set).
 struct Cell {
+  Cell(int o_in, int p_in, int ro_in, int rp_in) : o(o_in), p(p_in), ro(ro_in), rp(rp_in) {}
   int o = 0, p = 0;    // original indices
   int ro = 0, rp = 0;  // re-sorted coordinates (figure 5.16)
   double lo = -kInf, hi = kInf;
@@ -247,6 +248,9 @@ class FastMatcher {
     admitted_.reserve(static_cast<size_t>(m_) * n_);
     locks_.reserve(static_cast<size_t>(m_) * n_);
     active_.reserve(static_cast<size_t>(m_) * n_);
+    lock_stage_.resize(static_cast<size_t>(m_) * n_);
+    active_stage_.resize(static_cast<size_t>(m_) * n_);
+    items_.resize(static_cast<size_t>(2) * m_ * n_);
   }
 
   MatchResult Run() {
@@ -516,11 +520,7 @@ class FastMatcher {
     for (int k = 0; k < static_cast<int>(admitted_.size()); ++k) {
       if (relaxed && k != ad_a && !relaxed_[k].Overlaps(s_lo, s_hi)) continue;
       const Admission& ad = admitted_[k];
-      Cell& c = cells_.emplace_back();
-      c.o = ad.o;
-      c.p = ad.p;
-      c.ro = ad.ro;
-      c.rp = ad.rp;
+      Cell& c = cells_.emplace_back(ad.o, ad.p, ad.ro, ad.rp);
       if (!ModelCell(c, dir_)) {
         cells_.pop_back();
         continue;
@@ -557,17 +557,15 @@ class FastMatcher {
   void ResetLockBounds() {
     lock_s_.resize(locks_.size());
     for (size_t x = 0; x < locks_.size(); ++x) lock_s_[x] = locks_[x].s;
-    items_.clear();
+    num_items_ = 0;
   }
+  // An empty or NaN interval gives first >= last and is not kept.
   void AddToLocks(double lo, double hi, double w, int o, int p) {
-    if (!(lo <= hi) || !(w > 0.0) || lock_s_.empty() || hi < lock_s_.front() ||
-        lo > lock_s_.back()) {
-      return;
-    }
     const size_t count = lock_s_.size();
     const int first = static_cast<int>(BranchlessBound<false>(lock_s_.data(), count, lo));
     const int last = static_cast<int>(BranchlessBound<true>(lock_s_.data(), count, hi));
-    if (first < last) items_.push_back({first, last, w, o, p});
+    items_[num_items_] = {first, last, w, o, p};
+    num_items_ += ((first < last) & (w > 0.0) & (lo <= hi)) ? 1 : 0;
   }
   void FinishLockBounds() {
     const int count = static_cast<int>(lock_s_.size());
@@ -575,7 +573,8 @@ class FastMatcher {
     // Per segment, the largest weight of its long supports.
     base_o_.assign(m_, 0.0);
     base_p_.assign(n_, 0.0);
-    for (const Item& it : items_) {
+    for (int t = 0; t < num_items_; ++t) {
+      const Item& it = items_[t];
       if (!is_long(it)) continue;
       base_o_[it.o] = std::max(base_o_[it.o], it.w);
       base_p_[it.p] = std::max(base_p_[it.p], it.w);
@@ -594,7 +593,8 @@ class FastMatcher {
     }
     // Branch-free maxima (a weight at or below the base adds nothing); the tables are zero
     // between calls.
-    for (const Item& it : items_) {
+    for (int t = 0; t < num_items_; ++t) {
+      const Item& it = items_[t];
       if (is_long(it)) continue;
       const double wo = it.w - base_o_[it.o];
       const double wp = it.w - base_p_[it.p];
@@ -609,7 +609,8 @@ class FastMatcher {
         ep[x] = np;
       }
     }
-    for (const Item& it : items_) {
+    for (int t = 0; t < num_items_; ++t) {
+      const Item& it = items_[t];
       if (is_long(it)) continue;
       double* eo = &excess_o_[static_cast<size_t>(it.o) * count];
       double* ep = &excess_p_[static_cast<size_t>(it.p) * count];
@@ -765,7 +766,6 @@ class FastMatcher {
     if (ra.Dead()) return;
     // The second locks (k, l) in P_ij \ {(i, j)}: their shifts xi_kl (5.17) and transforms.
     // Written always and kept when valid, without branches on the data-dependent tests.
-    locks_.resize(admitted_.size());
     int num_locks = 0;
     for (int b = 0; b < static_cast<int>(admitted_.size()); ++b) {
       const Admission& ab = admitted_[b];
@@ -775,10 +775,10 @@ class FastMatcher {
       // The start pair and the second lock must themselves have q > 0 to be on a path.
       const bool valid = (b != ad_a) & ra.Contains(s) & relaxed_[b].Contains(s) &
                          matcher_internal::LockOrderValid(cyclic_, i, j, ab.o, ab.p);
-      locks_[num_locks] = {b, s};
+      lock_stage_[num_locks] = {b, s};
       num_locks += valid ? 1 : 0;
     }
-    locks_.resize(num_locks);
+    locks_.assign(lock_stage_.begin(), lock_stage_.begin() + num_locks);
     if (prior_.active()) {
       size_t kept_by_prior = 0;
       for (const PendingLock& lock : locks_) {
@@ -801,7 +801,7 @@ class FastMatcher {
       for (size_t k = 0; k < admitted_.size(); ++k) {
         const Relaxed& r = relaxed_[k];
         const Admission& ad = admitted_[k];
-        const double qb = r.Overlaps(s_min, s_max) ? r.q_bound : 0.0;
+        const double qb = r.q_bound * static_cast<double>(r.Overlaps(s_min, s_max));
         const double mo = std::max(max_o_[ad.o], qb);
         sum_o += mo - max_o_[ad.o];
         max_o_[ad.o] = mo;
@@ -816,8 +816,7 @@ class FastMatcher {
     });
     ResetLockBounds();
     for (size_t k = 0; k < admitted_.size(); ++k) {
-      const Relaxed& r = relaxed_[k];
-      if (r.Dead()) continue;
+      const Relaxed& r = relaxed_[k];  // empty intervals (a dead cell) add nothing
       AddToLocks(r.lo1, r.hi1, r.q_bound, admitted_[k].o, admitted_[k].p);
       AddToLocks(r.lo2, r.hi2, r.q_bound, admitted_[k].o, admitted_[k].p);
     }
@@ -882,7 +881,7 @@ class FastMatcher {
     // Active cells of R0 (linear only), R1 and R2 (5.26), in DP order, with their q.
     // The selection is computed without branches (write always, advance when kept): which
     // cells pass is data-dependent.
-    active_.resize(cells_.size());
+    Active* stage = active_stage_.data();
     int kept = 0;
     for (int idx = 0; idx < static_cast<int>(cells_.size()); ++idx) {
       const Cell& c = cells_[idx];
@@ -891,18 +890,18 @@ class FastMatcher {
       const bool r2 = (c.ro > bo) & (c.rp > bp);
       const bool keep = (s >= c.lo) & (s <= c.hi) & (idx != cell_a) & (idx != cell_b) &
                         (r0 | r1 | r2);
-      active_[kept] = {idx, c.ro, c.rp, static_cast<int>(r1) + 2 * static_cast<int>(r2), 0.0,
-                       0.0, kPredNone};
+      stage[kept] = {idx, c.ro, c.rp, static_cast<int>(r1) + 2 * static_cast<int>(r2), 0.0, 0.0,
+                     kPredNone};
       kept += keep ? 1 : 0;
     }
     int count_active = 0;
     double sum_o = 0.0, sum_p = 0.0;
     for (int x = 0; x < kept; ++x) {
-      const Active& ax = active_[x];
+      const Active ax = stage[x];
       const Cell& c = cells_[ax.cell];
       const double q = Eval(c, s);
-      active_[count_active] = ax;
-      active_[count_active].q = q;
+      stage[count_active] = ax;
+      stage[count_active].q = q;
       count_active += q > 0.0 ? 1 : 0;  // dropouts are left out
       const double q_pos = q > 0.0 ? q : 0.0;
       const double mo = std::max(lock_max_o_[c.o], q_pos);
@@ -912,7 +911,7 @@ class FastMatcher {
       sum_p += mp - lock_max_p_[c.p];
       lock_max_p_[c.p] = mp;
     }
-    active_.resize(count_active);
+    active_.assign(stage, stage + count_active);
     for (const Active& ax : active_) {
       lock_max_o_[cells_[ax.cell].o] = 0.0;
       lock_max_p_[cells_[ax.cell].p] = 0.0;
@@ -1067,7 +1066,10 @@ class FastMatcher {
     double w = 0.0;
     int o = 0, p = 0;
   };
-  std::vector<Item> items_;
+  std::vector<Item> items_;  // the first num_items_ are current (a fixed-size buffer)
+  int num_items_ = 0;
+  std::vector<PendingLock> lock_stage_;  // the second locks before they are filtered
+  std::vector<Active> active_stage_;     // EvaluateLock's cells before they are filtered
   std::vector<double> base_o_, base_p_, row_add_, col_add_;
   std::vector<double> excess_o_, excess_p_;
   std::vector<SegmentAxes> axes_o_, axes_p_;
