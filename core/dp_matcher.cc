@@ -77,6 +77,10 @@ struct PairConstants {
   // Rotation-invariant bound on |e| (see Cell) for q > 0 (5.13, 5.15), metres: +inf when it
   // does not apply, < 0 when q = 0 whatever the transform.
   double e_max = kInf;
+  // How RelaxCell treats the pair: q = 0 whatever the transform, no constraint (the geometrical
+  // measure, ill-defined axes, no finite e_max), or the cone model.
+  enum Relax : unsigned char { kDead, kUnconstrained, kModel };
+  Relax relax = kUnconstrained;
 };
 
 // The relaxed model of an admitted cell: a superset of the shifts s at which q(o, p) > 0, as at
@@ -230,7 +234,17 @@ class FastMatcher {
     }
     for (int o = 0; o < m_; ++o) {
       for (int p = 0; p < n_; ++p) {
-        pair_[static_cast<size_t>(o) * n_ + p].e_max = MakeEMax(o, p);
+        PairConstants& pc = pair_[static_cast<size_t>(o) * n_ + p];
+        pc.e_max = MakeEMax(o, p);
+        if (!statistical_) {
+          pc.relax = PairConstants::kUnconstrained;
+        } else if (!(pc.q_bound > 0.0) || pc.e_max < 0.0) {
+          pc.relax = PairConstants::kDead;
+        } else if (!std::isfinite(pc.e_max) || !axes_o_[o].line_like || !axes_p_[p].line_like) {
+          pc.relax = PairConstants::kUnconstrained;
+        } else {
+          pc.relax = PairConstants::kModel;
+        }
       }
     }
     PrecomputeReferenceFrames();
@@ -410,6 +424,8 @@ class FastMatcher {
     frame_pj_.resize(static_cast<size_t>(n_) * n_);
     a1_pj_.resize(static_cast<size_t>(n_) * n_);
     b1_pj_.resize(static_cast<size_t>(n_) * n_);
+    inv_a1_pj_.resize(static_cast<size_t>(n_) * n_);
+    inv_b1_pj_.resize(static_cast<size_t>(n_) * n_);
     for (int j = 0; j < n_; ++j) {
       const Eigen::Vector2d& u = ref_.segments[j].v1;  // FirstLock::direction
       for (int p = 0; p < n_; ++p) {
@@ -419,6 +435,9 @@ class FastMatcher {
         const Eigen::Vector2d& c = axes_p_[p].minor;
         a1_pj_[jp] = c.dot(u);
         b1_pj_[jp] = -c.y() * u.x() + c.x() * u.y();
+        // Reciprocals for RelaxCell; an infinite one (a1 = 0) is never selected there.
+        inv_a1_pj_[jp] = 1.0 / a1_pj_[jp];
+        inv_b1_pj_[jp] = 1.0 / b1_pj_[jp];
       }
     }
   }
@@ -427,6 +446,8 @@ class FastMatcher {
     frame_p_ = &frame_pj_[static_cast<size_t>(j) * n_];
     a1_p_ = &a1_pj_[static_cast<size_t>(j) * n_];
     b1_p_ = &b1_pj_[static_cast<size_t>(j) * n_];
+    inv_a1_p_ = &inv_a1_pj_[static_cast<size_t>(j) * n_];
+    inv_b1_p_ = &inv_b1_pj_[static_cast<size_t>(j) * n_];
   }
 
   // The relaxed model of an admitted cell (see Relaxed). Exact: q > 0 needs |e(s)| < e_max
@@ -441,65 +462,52 @@ class FastMatcher {
     Relaxed r;
     const PairConstants& pc = pair_[static_cast<size_t>(ad.o) * n_ + ad.p];
     r.q_bound = pc.q_bound;
-    if (!statistical_) return r;
-    if (!(pc.q_bound > 0.0) || pc.e_max < 0.0) {
+    if (pc.relax == PairConstants::kUnconstrained) return r;
+    if (pc.relax == PairConstants::kDead) {
       r.Kill();
       return r;
     }
     const double E = pc.e_max;
-    if (!std::isfinite(E) || !axes_o_[ad.o].line_like || !axes_p_[ad.p].line_like) return r;
     const Eigen::Vector2d& c = axes_p_[ad.p].minor;
     const Eigen::Vector2d& w = raxis_o_[ad.o];
     double cb = std::abs(w.dot(c));
-    double sb = std::abs(w.x() * c.y() - w.y() * c.x());
     if (!(cb >= 0.7)) return r;
+    double sb = std::abs(w.x() * c.y() - w.y() * c.x());
     cb -= 1e-6;  // widens the cone for rounding of the axes
     sb += 1e-6;
     const Eigen::Vector2d& m = mean0_[ad.o];
     const double A0 = c.dot(m) - cm_p_[ad.p];
     const double B0 = -c.y() * m.x() + c.x() * m.y() - tm_p_[ad.p];
+    if (!std::isfinite(A0) || !std::isfinite(B0)) return r;
     const double A1 = a1_p_[ad.p];
     const double B1 = b1_p_[ad.p];
-    if (!std::isfinite(A0) || !std::isfinite(B0)) return r;
     const double ka = cb * std::abs(A1);
     const double kb = sb * std::abs(B1);
-    // Two lower bounds of g, both valid everywhere; the support is within both.
+    // Two lower bounds of g, both valid everywhere; the support is within both. Every end point
+    // is widened by at least 1e-9 (1 + |x|) for rounding (the intervals only decide what is
+    // evaluated; q itself is always computed exactly).
     // (a) Around the zero s_A of A: |A| = |A1| |s - s_A| and |B| <= |B(s_A)| + |B1| |s - s_A|,
     //     so g < E needs |s - s_A| < (E + sb |B(s_A)|) / (cb |A1| - sb |B1|) when that is > 0.
-    double lo = -kInf, hi = kInf;
-    if (ka > kb) {
-      const double s_a = -A0 / A1;
-      const double half = (E + sb * std::abs(B0 + B1 * s_a)) / (ka - kb);
-      lo = s_a - half;
-      hi = s_a + half;
-    }
+    //     Computed always and selected, as the test is data-dependent.
+    const double s_a = -A0 * inv_a1_p_[ad.p];
+    double half = (E + sb * std::abs(B0 + B1 * s_a)) / (ka - kb);
+    half += 1e-9 * (1.0 + std::abs(s_a) + half);
+    const bool bounded = ka > kb;
+    r.lo1 = bounded ? s_a - half : -kInf;
+    r.hi1 = bounded ? s_a + half : kInf;
     // (b) Around the zero s_B of B: |A| >= |A(s_B)| - |A1| |s - s_B|, so g < E needs
     //     |s - s_B| > (cb |A(s_B)| - E) / (cb |A1| + sb |B1|): a hole in the line.
-    double hole_lo = kInf, hole_hi = -kInf;
     if (B1 != 0.0) {
-      const double s_b = -B0 / B1;
-      const double rho = (cb * std::abs(A0 + A1 * s_b) - E) / (ka + kb);
+      const double s_b = -B0 * inv_b1_p_[ad.p];
+      double rho = (cb * std::abs(A0 + A1 * s_b) - E) / (ka + kb);
+      rho -= 1e-9 * (1.0 + std::abs(s_b) + std::abs(rho));
       if (rho > 0.0) {
-        hole_lo = s_b - rho;
-        hole_hi = s_b + rho;
+        const double hi = r.hi1;
+        r.hi1 = std::min(hi, s_b - rho);
+        r.lo2 = std::max(r.lo1, s_b + rho);
+        r.hi2 = hi;
       }
     }
-    if (hole_lo <= hole_hi) {
-      r.lo1 = lo;
-      r.hi1 = std::min(hi, hole_lo);
-      r.lo2 = std::max(lo, hole_hi);
-      r.hi2 = hi;
-    } else {
-      r.lo1 = lo;
-      r.hi1 = hi;
-    }
-    // Widen for rounding; +-inf stay as they are (an empty second interval is [inf, -inf]).
-    const auto down = [](double x) { return std::isfinite(x) ? x - Widen(x) : x; };
-    const auto up = [](double x) { return std::isfinite(x) ? x + Widen(x) : x; };
-    r.lo1 = down(r.lo1);
-    r.hi1 = up(r.hi1);
-    r.lo2 = down(r.lo2);
-    r.hi2 = up(r.hi2);
     if (std::isnan(r.lo1) || std::isnan(r.hi1) || std::isnan(r.lo2) || std::isnan(r.hi2)) {
       Relaxed unconstrained;
       unconstrained.q_bound = r.q_bound;
@@ -1076,10 +1084,12 @@ class FastMatcher {
   std::vector<double> cm_p_, tm_p_;  // c . m_p and c_perp . m_p per reference segment
   // Per (j, p): the shift frame of p, c . u and c_perp . u for u = v1_j; the pointers select j.
   std::vector<ShiftFrameStats> frame_pj_;
-  std::vector<double> a1_pj_, b1_pj_;
+  std::vector<double> a1_pj_, b1_pj_, inv_a1_pj_, inv_b1_pj_;
   const ShiftFrameStats* frame_p_ = nullptr;
   const double* a1_p_ = nullptr;
   const double* b1_p_ = nullptr;
+  const double* inv_a1_p_ = nullptr;
+  const double* inv_b1_p_ = nullptr;
   std::vector<Eigen::Vector2d> raxis_o_;  // minor axes of the test segments after it
   std::vector<Relaxed> relaxed_;          // parallel to admitted_
   std::vector<int> cell_of_;              // admitted_ index -> cells_ index or -1
