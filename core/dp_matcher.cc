@@ -22,6 +22,8 @@ using matcher_internal::LockResult;
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kPi = std::numbers::pi;
+// Bins of a start pair's shift range for the second row and column bound (ProcessStartPair).
+constexpr int kLockBins = 4;
 
 
 // Relative and absolute slack added to the closed-form intervals below. The intervals only
@@ -577,7 +579,7 @@ class FastMatcher {
   }
   void FinishLockBounds() {
     const int count = static_cast<int>(lock_s_.size());
-    const auto is_long = [count](const Item& it) { return 2 * (it.last - it.first) >= count; };
+    const auto is_long = [count](const Item& it) { return 4 * (it.last - it.first) >= 3 * count; };
     // Per segment, the largest weight of its long supports.
     base_o_.assign(m_, 0.0);
     base_p_.assign(n_, 0.0);
@@ -797,27 +799,52 @@ class FastMatcher {
       locks_.resize(kept_by_prior);
     }
     if (locks_.empty()) return;
-    // Rows and columns once more, now with the cells whose support reaches the locks' shifts.
+    // Rows and columns once more, now with the cells whose support reaches the locks' shifts,
+    // separately for kLockBins equal bins of the shift range: a lock's Q is at most the bound of
+    // its bin. Locks in bins below the threshold are dropped; no bin left, no start pair.
     {
       double s_min = kInf, s_max = -kInf;
       for (const PendingLock& lock : locks_) {
         s_min = std::min(s_min, lock.s);
         s_max = std::max(s_max, lock.s);
       }
-      ResetMaxima();
-      double sum_o = 0.0, sum_p = 0.0;
-      for (size_t k = 0; k < admitted_.size(); ++k) {
-        const Relaxed& r = relaxed_[k];
-        const Admission& ad = admitted_[k];
-        const double qb = r.q_bound * static_cast<double>(r.Overlaps(s_min, s_max));
-        const double mo = std::max(max_o_[ad.o], qb);
-        sum_o += mo - max_o_[ad.o];
-        max_o_[ad.o] = mo;
-        const double mp = std::max(max_p_[ad.p], qb);
-        sum_p += mp - max_p_[ad.p];
-        max_p_[ad.p] = mp;
+      const double width = (s_max - s_min) / kLockBins;
+      const double inv_width = width > 0.0 ? 1.0 / width : 0.0;
+      const auto bin_of = [&](double s) {
+        return std::min(kLockBins - 1, static_cast<int>((s - s_min) * inv_width));
+      };
+      bool bin_used[kLockBins] = {};
+      for (const PendingLock& lock : locks_) bin_used[bin_of(lock.s)] = true;
+      bool bin_reaches[kLockBins] = {};
+      bool any = false;
+      for (int bin = 0; bin < kLockBins; ++bin) {
+        if (!bin_used[bin]) continue;
+        // The bin's closed range, widened for the rounding of bin_of.
+        const double lo = bin == 0 ? s_min : s_min + bin * width - Widen(s_min + bin * width);
+        const double hi =
+            bin == kLockBins - 1 ? s_max : s_min + (bin + 1) * width + Widen(s_min + (bin + 1) * width);
+        ResetMaxima();
+        double sum_o = 0.0, sum_p = 0.0;
+        for (size_t k = 0; k < admitted_.size(); ++k) {
+          const Relaxed& r = relaxed_[k];
+          const Admission& ad = admitted_[k];
+          const double qb = r.q_bound * static_cast<double>(r.Overlaps(lo, hi));
+          const double mo = std::max(max_o_[ad.o], qb);
+          sum_o += mo - max_o_[ad.o];
+          max_o_[ad.o] = mo;
+          const double mp = std::max(max_p_[ad.p], qb);
+          sum_p += mp - max_p_[ad.p];
+          max_p_[ad.p] = mp;
+        }
+        bin_reaches[bin] = std::min(sum_o, sum_p) * (1.0 + 1e-9) + 1e-9 >= Threshold();
+        any |= bin_reaches[bin];
       }
-      if (std::min(sum_o, sum_p) * (1.0 + 1e-9) + 1e-9 < Threshold()) return;
+      if (!any) return;
+      size_t kept_in_bins = 0;
+      for (const PendingLock& lock : locks_) {
+        if (bin_reaches[bin_of(lock.s)]) locks_[kept_in_bins++] = lock;
+      }
+      locks_.resize(kept_in_bins);
     }
     std::sort(locks_.begin(), locks_.end(), [](const PendingLock& x, const PendingLock& y) {
       return x.s < y.s;  // the order only affects how early the bound prunes
