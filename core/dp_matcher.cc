@@ -957,8 +957,16 @@ class FastMatcher {
 
     // List-based DP (5.24) over the active cells only. The regions are visited in path order
     // R0 -> A -> R1 -> B -> R2; a cell's predecessors are the earlier cells of its own region
-    // and the anchor that opens it.
+    // and the anchor that opens it. The list is in re-sorted test order and the regions are
+    // ranges of it (R0 below the row of A, R1 between A and B, R2 beyond B), so each region is
+    // one contiguous block.
     const int count = static_cast<int>(active_.size());
+    int block[4] = {0, 0, 0, count};
+    for (int region = 1; region < 3; ++region) {
+      int x = block[region - 1];
+      while (x < count && active_[x].region < region) ++x;
+      block[region] = x;
+    }
     double Q_lo = q_lo, Q_hi = 0.0;
     int pred_lo = kPredNone, pred_hi = kPredA;
     for (int region = 0; region < 3; ++region) {
@@ -966,15 +974,13 @@ class FastMatcher {
       const int base_pred = region == 0 ? kPredNone : (region == 1 ? kPredA : kPredB);
       double best_in_region = -1.0;
       int best_idx = -1;
-      for (int x = 0; x < count; ++x) {
+      for (int x = block[region]; x < block[region + 1]; ++x) {
         Active& cx = active_[x];
-        if (cx.region != region) continue;
         double best = base;
         int pred = base_pred;
-        for (int y = 0; y < x; ++y) {
+        for (int y = block[region]; y < x; ++y) {
           const Active& cy = active_[y];
-          const bool better = (cy.region == region) & (cy.ro < cx.ro) & (cy.rp < cx.rp) &
-                              (cy.Q > best);
+          const bool better = (cy.ro < cx.ro) & (cy.rp < cx.rp) & (cy.Q > best);
           best = better ? cy.Q : best;
           pred = better ? y : pred;
         }
