@@ -811,7 +811,10 @@ class FastMatcher {
       const double width = (s_max - s_min) / kLockBins;
       const double inv_width = width > 0.0 ? 1.0 / width : 0.0;
       const auto bin_of = [&](double s) {
-        return std::min(kLockBins - 1, static_cast<int>((s - s_min) * inv_width));
+        // Any bin is right when the range is below rounding (every bin's range then holds every
+        // lock); the comparisons keep NaN and infinity out of the conversion.
+        const double t = (s - s_min) * inv_width;
+        return t < kLockBins ? (t > 0.0 ? static_cast<int>(t) : 0) : kLockBins - 1;
       };
       bool bin_used[kLockBins] = {};
       for (const PendingLock& lock : locks_) bin_used[bin_of(lock.s)] = true;
