@@ -22,7 +22,8 @@ using matcher_internal::LockResult;
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kPi = std::numbers::pi;
-// Bins of a start pair's shift range for the second row and column bound (ProcessStartPair).
+// Bins of a start pair's shift range for the second row and column bound (ProcessStartPair), a
+// power of 2.
 constexpr int kLockBins = 4;
 
 
@@ -630,6 +631,25 @@ class FastMatcher {
     for (int x = 0; x < count; ++x) bound_[x] = std::min(sum_o + row_add_[x], sum_p + col_add_[x]);
   }
 
+  // The smaller of the sums over test and over reference segments of the largest q_bound among
+  // the cells whose relaxed support meets [lo, hi].
+  double RangeBound(double lo, double hi) {
+    ResetMaxima();
+    double sum_o = 0.0, sum_p = 0.0;
+    for (size_t k = 0; k < admitted_.size(); ++k) {
+      const Relaxed& r = relaxed_[k];
+      const Admission& ad = admitted_[k];
+      const double qb = r.q_bound * static_cast<double>(r.Overlaps(lo, hi));
+      const double mo = std::max(max_o_[ad.o], qb);
+      sum_o += mo - max_o_[ad.o];
+      max_o_[ad.o] = mo;
+      const double mp = std::max(max_p_[ad.p], qb);
+      sum_p += mp - max_p_[ad.p];
+      max_p_[ad.p] = mp;
+    }
+    return std::min(sum_o, sum_p);
+  }
+
   // Zeroes the per-segment maxima of the row and column bounds.
   void ResetMaxima() {
     std::fill(max_o_.begin(), max_o_.end(), 0.0);
@@ -799,9 +819,11 @@ class FastMatcher {
       locks_.resize(kept_by_prior);
     }
     if (locks_.empty()) return;
-    // Rows and columns once more, now with the cells whose support reaches the locks' shifts,
-    // separately for kLockBins equal bins of the shift range: a lock's Q is at most the bound of
-    // its bin. Locks in bins below the threshold are dropped; no bin left, no start pair.
+    // Rows and columns once more, now with the cells whose support reaches the locks' shifts:
+    // over the whole shift range, its halves and its quarters (kLockBins equal bins). A lock's
+    // Q is at most the bound of every range that holds it, so the locks of a bin below the
+    // threshold, or of a half or the whole range below it, are dropped; no bin left, no start
+    // pair.
     {
       double s_min = kInf, s_max = -kInf;
       for (const PendingLock& lock : locks_) {
@@ -816,30 +838,31 @@ class FastMatcher {
         const double t = (s - s_min) * inv_width;
         return t < kLockBins ? (t > 0.0 ? static_cast<int>(t) : 0) : kLockBins - 1;
       };
+      if (RangeBound(s_min, s_max) * (1.0 + 1e-9) + 1e-9 < Threshold()) return;
       bool bin_used[kLockBins] = {};
       for (const PendingLock& lock : locks_) bin_used[bin_of(lock.s)] = true;
-      bool bin_reaches[kLockBins] = {};
+      // Halves of the range, then halves of those that reach the threshold, down to single
+      // bins: a range is tested only when the range it halves reaches the threshold.
+      bool reaches[2 * kLockBins] = {};  // heap order: node 1 is the whole range
+      reaches[1] = true;
       bool any = false;
+      for (int node = 2; node < 2 * kLockBins; ++node) {
+        if (!reaches[node / 2]) continue;
+        int depth = 0;
+        while ((2 << depth) <= node) ++depth;  // node in [2^depth, 2^(depth+1))
+        const int span = kLockBins >> depth;
+        const int b0 = (node - (1 << depth)) * span, b1 = b0 + span;
+        bool used = false;
+        for (int bin = b0; bin < b1; ++bin) used |= bin_used[bin];
+        if (!used) continue;
+        const double lo = b0 == 0 ? s_min : s_min + b0 * width - Widen(s_min + b0 * width);
+        const double edge = s_min + b1 * width;
+        const double hi = b1 == kLockBins ? s_max : edge + Widen(edge);
+        reaches[node] = RangeBound(lo, hi) * (1.0 + 1e-9) + 1e-9 >= Threshold();
+      }
+      bool bin_reaches[kLockBins] = {};
       for (int bin = 0; bin < kLockBins; ++bin) {
-        if (!bin_used[bin]) continue;
-        // The bin's closed range, widened for the rounding of bin_of.
-        const double lo = bin == 0 ? s_min : s_min + bin * width - Widen(s_min + bin * width);
-        const double hi =
-            bin == kLockBins - 1 ? s_max : s_min + (bin + 1) * width + Widen(s_min + (bin + 1) * width);
-        ResetMaxima();
-        double sum_o = 0.0, sum_p = 0.0;
-        for (size_t k = 0; k < admitted_.size(); ++k) {
-          const Relaxed& r = relaxed_[k];
-          const Admission& ad = admitted_[k];
-          const double qb = r.q_bound * static_cast<double>(r.Overlaps(lo, hi));
-          const double mo = std::max(max_o_[ad.o], qb);
-          sum_o += mo - max_o_[ad.o];
-          max_o_[ad.o] = mo;
-          const double mp = std::max(max_p_[ad.p], qb);
-          sum_p += mp - max_p_[ad.p];
-          max_p_[ad.p] = mp;
-        }
-        bin_reaches[bin] = std::min(sum_o, sum_p) * (1.0 + 1e-9) + 1e-9 >= Threshold();
+        bin_reaches[bin] = reaches[kLockBins + bin];
         any |= bin_reaches[bin];
       }
       if (!any) return;

@@ -137,11 +137,13 @@ struct MatchResult {
 //  1. per start pair, the best rotation-invariant q bound per row (column) of P_ij;
 //  2. a relaxed first stage without eigen-decompositions: for each admitted cell a superset of
 //     the remaining shifts s with q > 0 (at most two intervals, from the cone in which the
-//     pooled axis of (5.11) must lie) and a q bound; a lock's Q is at most the sum over the
-//     cells whose superset contains its s (5.24 adds q > 0 only). Start pairs none of whose
+//     pooled axis of (5.11) must lie) and a q bound (5.24 adds q > 0 only). The row and column
+//     bound once more over the locks' shift range, its halves and its quarters, with the cells
+//     whose superset meets the range; then per lock the sum over the rows (columns) of the
+//     largest bound among the cells whose superset contains its s. Start pairs none of whose
 //     locks can reach the threshold are never modelled exactly;
 //  3. the exact closed-form model of the remaining cells as functions of s, so that cells with
-//     q = 0 are discarded by an interval test, and the same per-lock sum with exact supports;
+//     q = 0 are discarded by an interval test, and the same per-lock bound with exact supports;
 //  4. per lock, the exact q of its active cells, at most one per row and column (a path uses
 //     each segment once); only then the list-based DP over R1 and R2 (5.24, 5.26, 5.27).
 // Thread-compatible; allocates per call, not per lock. `options` must be valid (a CHECK).
