@@ -90,55 +90,50 @@ const Fixture& GetFixture() {
   return *fixture;
 }
 
-void BM_MatchScans20x20(benchmark::State& state) {
-  const Fixture& f = GetFixture();
+// Times MatchScans(test, ref) and reports the result's size and the pruning counters.
+void TimeMatch(benchmark::State& state, const core::SegmentScan& test,
+               const core::SegmentScan& ref) {
   const core::MatcherOptions options;
   for (auto _ : state) {
-    core::MatchResult r = core::MatchScans(f.test, f.refs[0], options);
+    core::MatchResult r = core::MatchScans(test, ref, options);
     benchmark::DoNotOptimize(r);
   }
-  const core::MatchResult r = core::MatchScans(f.test, f.refs[0], options);
+  const core::MatchResult r = core::MatchScans(test, ref, options);
   state.counters["Q_max"] = r.q_max();
   state.counters["locks"] = static_cast<double>(r.stats.locks);
   state.counters["dp_runs"] = static_cast<double>(r.stats.dp_runs);
   state.counters["gathered"] = static_cast<double>(r.stats.gathered_locks);
   state.counters["modelled"] = static_cast<double>(r.stats.modelled_start_pairs);
 }
+
+void TimeExhaustiveMatch(benchmark::State& state, const core::SegmentScan& test,
+                         const core::SegmentScan& ref) {
+  const core::MatcherOptions options;
+  for (auto _ : state) {
+    core::MatchResult r = core::MatchScansExhaustive(test, ref, options);
+    benchmark::DoNotOptimize(r);
+  }
+}
+
+void BM_MatchScans20x20(benchmark::State& state) {
+  TimeMatch(state, GetFixture().test, GetFixture().refs[0]);
+}
 BENCHMARK(BM_MatchScans20x20)->Unit(benchmark::kMillisecond);
 
 // The tracking case: the reference was recorded near the test pose (as the engine's nearest
 // nodes are), so the true match dominates and the bounds prune more.
 void BM_MatchScansNearby20x20(benchmark::State& state) {
-  const Fixture& f = GetFixture();
-  const core::MatcherOptions options;
-  for (auto _ : state) {
-    core::MatchResult r = core::MatchScans(f.test, f.nearby, options);
-    benchmark::DoNotOptimize(r);
-  }
-  const core::MatchResult r = core::MatchScans(f.test, f.nearby, options);
-  state.counters["Q_max"] = r.q_max();
-  state.counters["locks"] = static_cast<double>(r.stats.locks);
-  state.counters["modelled"] = static_cast<double>(r.stats.modelled_start_pairs);
+  TimeMatch(state, GetFixture().test, GetFixture().nearby);
 }
 BENCHMARK(BM_MatchScansNearby20x20)->Unit(benchmark::kMillisecond);
 
 void BM_MatchScansExhaustiveNearby20x20(benchmark::State& state) {
-  const Fixture& f = GetFixture();
-  const core::MatcherOptions options;
-  for (auto _ : state) {
-    core::MatchResult r = core::MatchScansExhaustive(f.test, f.nearby, options);
-    benchmark::DoNotOptimize(r);
-  }
+  TimeExhaustiveMatch(state, GetFixture().test, GetFixture().nearby);
 }
 BENCHMARK(BM_MatchScansExhaustiveNearby20x20)->Unit(benchmark::kMillisecond)->Iterations(1);
 
 void BM_MatchScansExhaustive20x20(benchmark::State& state) {
-  const Fixture& f = GetFixture();
-  const core::MatcherOptions options;
-  for (auto _ : state) {
-    core::MatchResult r = core::MatchScansExhaustive(f.test, f.refs[0], options);
-    benchmark::DoNotOptimize(r);
-  }
+  TimeExhaustiveMatch(state, GetFixture().test, GetFixture().refs[0]);
 }
 BENCHMARK(BM_MatchScansExhaustive20x20)->Unit(benchmark::kMillisecond)->Iterations(1);
 

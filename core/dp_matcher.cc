@@ -32,6 +32,15 @@ constexpr int kLockBins = 4;
 // widening them never changes a result, it only keeps rounding from dropping a cell.
 double Widen(double x) { return 1e-9 * (1.0 + std::abs(x)); }
 
+// Raises best[key] to at least v and adds the increase to `sum`, so that `sum` stays the sum of
+// best[] (the row and column bounds: per segment the largest q of its cells). No branch: which
+// cell raises a maximum is data-dependent.
+void RaiseMax(std::vector<double>& best, int key, double v, double& sum) {
+  const double m = std::max(best[key], v);
+  sum += m - best[key];
+  best[key] = m;
+}
+
 // The first index x in [0, n) with a[x] >= v (Less: a[x] < v fails), or n; with `upper`, the
 // first with a[x] > v. Branch-free, because the searches over sorted shifts and rotations are
 // unpredictable and a mispredicted step costs more than the whole comparison.
@@ -393,9 +402,7 @@ class FastMatcher {
         admitted_.push_back({o, p, ro, rp});
         const double qb = pair_[op].q_bound;
         row_max = std::max(row_max, qb);
-        const double col_max = std::max(max_p_[p], qb);
-        sum_p += col_max - max_p_[p];
-        max_p_[p] = col_max;
+        RaiseMax(max_p_, p, qb, sum_p);
       }
       sum_o += row_max;
     }
@@ -545,14 +552,8 @@ class FastMatcher {
     ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
     for (const Cell& c : cells_) {
-      if (c.q_ub > max_o_[c.o]) {
-        sum_o += c.q_ub - max_o_[c.o];
-        max_o_[c.o] = c.q_ub;
-      }
-      if (c.q_ub > max_p_[c.p]) {
-        sum_p += c.q_ub - max_p_[c.p];
-        max_p_[c.p] = c.q_ub;
-      }
+      RaiseMax(max_o_, c.o, c.q_ub, sum_o);
+      RaiseMax(max_p_, c.p, c.q_ub, sum_p);
     }
     if (std::min(sum_o, sum_p) < Threshold()) return -1;
     return cell_a;
@@ -640,12 +641,8 @@ class FastMatcher {
       const Relaxed& r = relaxed_[k];
       const Admission& ad = admitted_[k];
       const double qb = r.q_bound * static_cast<double>(r.Overlaps(lo, hi));
-      const double mo = std::max(max_o_[ad.o], qb);
-      sum_o += mo - max_o_[ad.o];
-      max_o_[ad.o] = mo;
-      const double mp = std::max(max_p_[ad.p], qb);
-      sum_p += mp - max_p_[ad.p];
-      max_p_[ad.p] = mp;
+      RaiseMax(max_o_, ad.o, qb, sum_o);
+      RaiseMax(max_p_, ad.p, qb, sum_p);
     }
     return std::min(sum_o, sum_p);
   }
@@ -965,12 +962,8 @@ class FastMatcher {
       stage[count_active].q = q;
       count_active += q > 0.0 ? 1 : 0;  // dropouts are left out
       const double q_pos = q > 0.0 ? q : 0.0;
-      const double mo = std::max(lock_max_o_[c.o], q_pos);
-      sum_o += mo - lock_max_o_[c.o];
-      lock_max_o_[c.o] = mo;
-      const double mp = std::max(lock_max_p_[c.p], q_pos);
-      sum_p += mp - lock_max_p_[c.p];
-      lock_max_p_[c.p] = mp;
+      RaiseMax(lock_max_o_, c.o, q_pos, sum_o);
+      RaiseMax(lock_max_p_, c.p, q_pos, sum_p);
     }
     active_.assign(stage, stage + count_active);
     for (const Active& ax : active_) {
