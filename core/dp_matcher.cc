@@ -563,9 +563,9 @@ class FastMatcher {
   // and a path uses each test and each reference segment at most once, so Q_max,ijkl (5.24) is
   // at most the sum over the test segments o of the largest weight among the supports of cells
   // (o, .) that contain s, and the same over the reference segments. bound_[x] is the smaller
-  // of the two sums for locks_[x]. A cell may give AddToLocks several disjoint supports;
-  // a support that contains at least half of the locks counts as if it contained all of them,
-  // which only loosens the bound.
+  // of the two sums for locks_[x]. A cell may give AddToLocks several disjoint supports; a
+  // support that contains at least three quarters of the locks counts as if it contained all
+  // of them, which only loosens the bound.
   void ResetLockBounds() {
     lock_s_.resize(locks_.size());
     for (size_t x = 0; x < locks_.size(); ++x) lock_s_[x] = locks_[x].s;
