@@ -2,6 +2,7 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <unistd.h>
 #include <zlib.h>
 
 #include <cmath>
@@ -46,8 +47,18 @@ std::string DataDir() {
   return PANOLOC_SOURCE_DIR "/../shared/data";
 }
 
+// A path private to the running test: ctest runs tests (and the parameters of one test) in
+// parallel processes, which must not share a file.
 std::string TempPath(const std::string& name) {
-  return (std::filesystem::path(::testing::TempDir()) / ("carmen_log_test_" + name)).string();
+  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  std::string test =
+      info == nullptr ? "none" : absl::StrCat(info->test_suite_name(), "_", info->name());
+  for (char& c : test) {
+    if (c == '/') c = '_';
+  }
+  return (std::filesystem::path(::testing::TempDir()) /
+          absl::StrCat("carmen_log_test_", ::getpid(), "_", test, "_", name))
+      .string();
 }
 
 std::string ReadBytes(const std::string& path) {
