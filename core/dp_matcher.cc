@@ -204,27 +204,30 @@ class FastMatcher {
         r_th_(options.similarity.r_th),
         r2_(options.similarity.r_th * options.similarity.r_th),
         min_sin_(std::sin(options.min_lock_angle_rad)) {
-    // For every test segment o, the rotations that make each reference segment parallel to it,
-    // sorted and repeated at +-2 pi, so that P_ij is found by a window search around phi_ij.
+    // The rotations that make each reference segment parallel to each test segment, repeated
+    // at +-2 pi and sorted, so that P_ij is, before the exact gate test, one window of them
+    // around phi_ij (Admit).
     pair_rotation_.resize(static_cast<size_t>(m_) * n_);
-    rot_key_.resize(static_cast<size_t>(m_) * 3 * n_);
-    rot_p_.resize(static_cast<size_t>(m_) * 3 * n_);
     std::vector<std::pair<double, int>> list;
+    list.reserve(static_cast<size_t>(3) * m_ * n_);
     for (int o = 0; o < m_; ++o) {
-      list.clear();
       for (int p = 0; p < n_; ++p) {
+        const int op = o * n_ + p;
         const double r = matcher_internal::PairRotation(test.segments[o], ref.segments[p]);
-        pair_rotation_[static_cast<size_t>(o) * n_ + p] = r;
-        list.push_back({r, p});
-        list.push_back({r - 2.0 * kPi, p});
-        list.push_back({r + 2.0 * kPi, p});
-      }
-      std::sort(list.begin(), list.end());
-      for (size_t k = 0; k < list.size(); ++k) {
-        rot_key_[static_cast<size_t>(o) * 3 * n_ + k] = list[k].first;
-        rot_p_[static_cast<size_t>(o) * 3 * n_ + k] = list[k].second;
+        pair_rotation_[op] = r;
+        list.push_back({r, op});
+        list.push_back({r - 2.0 * kPi, op});
+        list.push_back({r + 2.0 * kPi, op});
       }
     }
+    std::sort(list.begin(), list.end());
+    rot_key_.resize(list.size());
+    rot_op_.resize(list.size());
+    for (size_t k = 0; k < list.size(); ++k) {
+      rot_key_[k] = list[k].first;
+      rot_op_[k] = list[k].second;
+    }
+    window_head_.assign(list.size() + 1, -1);
     std::vector<double> spread_o(m_), spread_p(n_);
     for (int o = 0; o < m_; ++o) spread_o[o] = MinSpreadRatio(test.segments[o].covariance);
     for (int p = 0; p < n_; ++p) spread_p[p] = MinSpreadRatio(ref.segments[p].covariance);
@@ -275,6 +278,7 @@ class FastMatcher {
     locks_.reserve(static_cast<size_t>(m_) * n_);
     active_.reserve(static_cast<size_t>(m_) * n_);
     lock_stage_.resize(static_cast<size_t>(m_) * n_);
+    admit_stage_.resize(static_cast<size_t>(m_) * n_);
     active_stage_.resize(static_cast<size_t>(m_) * n_);
     items_.resize(static_cast<size_t>(2) * m_ * n_);
   }
@@ -368,45 +372,113 @@ class FastMatcher {
     return std::sqrt(e2) * (1.0 + 1e-6) + 1e-12;
   }
 
+  // The pairs whose rotation keys lie in [begin, end) of rot_key_, grouped by test segment (in
+  // key order within each, as the DP order needs only the rows sorted), with their per-row and
+  // per-column maxima of q_bound. Start pairs of nearly equal rotation share one (a
+  // rectilinear room has a few dozen for 400 start pairs), so each is built once per call.
+  struct Window {
+    int begin = 0, end = 0;
+    int first_entry = 0;  // into window_entries_; its row o starts at window_row_start_[.. + o]
+    int next = -1;        // the next window with the same begin
+    double sum_o = 0.0, sum_p = 0.0;  // the row and column bounds of Admit, unfiltered
+  };
+  struct WindowEntry {
+    int o = 0, p = 0;
+    double q_bound = 0.0;
+    double rotation = 0.0;  // PairRotation(o, p)
+  };
+  int WindowOf(int begin, int end) {
+    for (int w = window_head_[begin]; w >= 0; w = windows_[w].next) {
+      if (windows_[w].end == end) return w;
+    }
+    Window win;
+    win.begin = begin;
+    win.end = end;
+    win.first_entry = static_cast<int>(window_entries_.size());
+    win.next = window_head_[begin];
+    const size_t rows = window_row_start_.size();
+    window_row_start_.resize(rows + m_ + 1, 0);
+    int* row_start = &window_row_start_[rows];
+    for (int k = begin; k < end; ++k) ++row_start[rot_op_[k] / n_ + 1];
+    for (int o = 0; o < m_; ++o) row_start[o + 1] += row_start[o];
+    window_entries_.resize(win.first_entry + (end - begin));
+    WindowEntry* entries = &window_entries_[win.first_entry];
+    std::vector<int> fill(row_start, row_start + m_);
+    std::vector<double> row_max(m_, 0.0), col_max(n_, 0.0);
+    for (int k = begin; k < end; ++k) {
+      const int op = rot_op_[k];
+      const int o = op / n_, p = op % n_;
+      entries[fill[o]++] = {o, p, pair_[op].q_bound, pair_rotation_[op]};
+      row_max[o] = std::max(row_max[o], pair_[op].q_bound);
+      col_max[p] = std::max(col_max[p], pair_[op].q_bound);
+    }
+    window_row_max_.insert(window_row_max_.end(), row_max.begin(), row_max.end());
+    window_col_max_.insert(window_col_max_.end(), col_max.begin(), col_max.end());
+    for (double v : row_max) win.sum_o += v;
+    for (double v : col_max) win.sum_p += v;
+    window_head_[begin] = static_cast<int>(windows_.size());
+    windows_.push_back(win);
+    return static_cast<int>(windows_.size()) - 1;
+  }
+
   // Collects P_ij (5.2 step 3) in DP order (by re-sorted test index) into admitted_ and returns
   // the index of (i, j) in it, or -1 when the start pair is ruled out by the rotation-invariant
   // bound: a path uses every test and every reference segment at most once, so Q <= the sum of
-  // the best q_bound per row (column).
+  // the best q_bound per row (column). The bound is taken over the window's pairs, a superset
+  // of P_ij, so it costs nothing per pair.
   int Admit(int i, int j) {
     admitted_.clear();
     const double phi = pair_rotation_[static_cast<size_t>(i) * n_ + j];
     const double gate = options_.angle_gate_rad;
     const double slack = 1e-9;
-    ResetMaxima();
-    double sum_o = 0.0, sum_p = 0.0;
-    int ad_a = -1;
     const double key_lo = phi - gate - slack, key_hi = phi + gate + slack;
-    const size_t len = static_cast<size_t>(3) * n_;
-    for (int ro = 0, o = cyclic_ ? i : 0; ro < m_; ++ro, o = (o + 1 == m_ ? 0 : o + 1)) {
-      const double* keys = &rot_key_[static_cast<size_t>(o) * len];
-      const int* ps = &rot_p_[static_cast<size_t>(o) * len];
-      double row_max = 0.0;
-      for (size_t k = BranchlessBound<false>(keys, len, key_lo);
-           k < len && keys[k] <= key_hi; ++k) {
-        const int p = ps[k];
-        const size_t op = static_cast<size_t>(o) * n_ + p;
-        if (!matcher_internal::Admitted(pair_rotation_[op], phi, gate)) continue;  // (5.2)
-        int rp = p;
+    const size_t len = rot_key_.size();
+    const int begin = static_cast<int>(BranchlessBound<false>(rot_key_.data(), len, key_lo));
+    const int end = static_cast<int>(BranchlessBound<true>(rot_key_.data(), len, key_hi));
+    const int w = WindowOf(begin, end);
+    const Window& win = windows_[w];
+    {
+      // The same bound on the window's pairs, a superset of P_ij: in cyclic mode row i and
+      // column j keep only (i, j) (see below), the other rows and columns can only lose pairs.
+      const double q_ij = pair_[static_cast<size_t>(i) * n_ + j].q_bound;
+      double sum_o = win.sum_o, sum_p = win.sum_p;
+      if (cyclic_) {
+        sum_o += q_ij - window_row_max_[static_cast<size_t>(w) * m_ + i];
+        sum_p += q_ij - window_col_max_[static_cast<size_t>(w) * n_ + j];
+      }
+      if (std::min(sum_o, sum_p) * (1.0 + 1e-9) + 1e-9 < Threshold()) return -1;
+    }
+    int ad_a = -1;
+    const int* row_start = &window_row_start_[static_cast<size_t>(w) * (m_ + 1)];
+    const WindowEntry* entries = &window_entries_[win.first_entry];
+    // Written always and kept when admitted, without branches on the data-dependent tests. The
+    // rows from i on, then those before it (cyclic), are two contiguous runs of entries.
+    Admission* stage = admit_stage_.data();
+    int count = 0;
+    const int split = cyclic_ ? row_start[i] : 0;
+    const int total = row_start[m_];
+    for (int pass = 0; pass < 2; ++pass) {
+      const int e0 = pass == 0 ? split : 0;
+      const int e1 = pass == 0 ? total : split;
+      for (int e = e0; e < e1; ++e) {
+        const WindowEntry& en = entries[e];
+        const int o = en.o, p = en.p;
+        int ro = o, rp = p;
         if (cyclic_) {
+          ro = o - i;
+          ro += ro < 0 ? m_ : 0;
           rp = p - j;
           rp += rp < 0 ? n_ : 0;
-          // In cyclic mode a cell in row or column 0 other than (i, j) lies on no path.
-          if ((ro == 0) != (rp == 0)) continue;
         }
-        if (o == i && p == j) ad_a = static_cast<int>(admitted_.size());
-        admitted_.push_back({o, p, ro, rp});
-        const double qb = pair_[op].q_bound;
-        row_max = std::max(row_max, qb);
-        RaiseMax(max_p_, p, qb, sum_p);
+        // (5.2); in cyclic mode a cell in row or column 0 other than (i, j) lies on no path.
+        const bool keep = matcher_internal::Admitted(en.rotation, phi, gate) &
+                          (!cyclic_ | ((ro == 0) == (rp == 0)));
+        ad_a = (o == i) & (p == j) ? count : ad_a;
+        stage[count] = {o, p, ro, rp};
+        count += keep ? 1 : 0;
       }
-      sum_o += row_max;
     }
-    if (std::min(sum_o, sum_p) * (1.0 + 1e-9) < Threshold()) return -1;
+    admitted_.assign(stage, stage + count);
     return ad_a;
   }
 
@@ -1099,10 +1171,16 @@ class FastMatcher {
   const double r_th_, r2_;
   const double min_sin_;  // sin(min_lock_angle_rad)
 
-  // Per test segment o, the rotations PairRotation(o, p) of all p, repeated at +-2 pi and
-  // sorted (rot_key_), with their p (rot_p_): P_ij is a window search around phi_ij.
+  // The rotations PairRotation(o, p) of all pairs, repeated at +-2 pi and sorted (rot_key_),
+  // with their o n + p (rot_op_); the windows of it met so far (WindowOf), with the windows
+  // of each begin chained from window_head_.
   std::vector<double> rot_key_;
-  std::vector<int> rot_p_;
+  std::vector<int> rot_op_;
+  std::vector<int> window_head_;
+  std::vector<Window> windows_;
+  std::vector<WindowEntry> window_entries_;
+  std::vector<int> window_row_start_;
+  std::vector<double> window_row_max_, window_col_max_;
   std::vector<double> pair_rotation_;
   std::vector<Eigen::Vector2d> mean0_;
   std::vector<Eigen::Matrix2d> cov0_;
@@ -1129,6 +1207,7 @@ class FastMatcher {
   std::vector<Item> items_;  // the first num_items_ are current (a fixed-size buffer)
   int num_items_ = 0;
   std::vector<PendingLock> lock_stage_;  // the second locks before they are filtered
+  std::vector<Admission> admit_stage_;   // Admit's pairs before they are filtered
   std::vector<Active> active_stage_;     // EvaluateLock's cells before they are filtered
   std::vector<double> base_o_, base_p_, row_add_, col_add_;
   std::vector<double> excess_o_, excess_p_;
