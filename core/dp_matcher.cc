@@ -279,6 +279,7 @@ class FastMatcher {
     active_.reserve(static_cast<size_t>(m_) * n_);
     lock_stage_.resize(static_cast<size_t>(m_) * n_);
     admit_stage_.resize(static_cast<size_t>(m_) * n_);
+    range_cells_.resize(static_cast<size_t>(m_) * n_);
     active_stage_.resize(static_cast<size_t>(m_) * n_);
     items_.resize(static_cast<size_t>(2) * m_ * n_);
   }
@@ -705,11 +706,32 @@ class FastMatcher {
   }
 
   // The smaller of the sums over test and over reference segments of the largest q_bound among
-  // the cells whose relaxed support meets [lo, hi].
+  // the cells whose relaxed support meets [lo, hi]: over every admitted cell, keeping those
+  // that meet it in range_cells_ (RangeBoundAll), or over range_cells_ alone (RangeBound, for
+  // sub-ranges of the same locks: a cell that misses the locks' range contains none of them).
+  double RangeBoundAll(double lo, double hi) {
+    ResetMaxima();
+    double sum_o = 0.0, sum_p = 0.0;
+    int* kept = range_cells_.data();
+    int count = 0;
+    for (size_t k = 0; k < admitted_.size(); ++k) {
+      const Relaxed& r = relaxed_[k];
+      const Admission& ad = admitted_[k];
+      const bool meets = r.Overlaps(lo, hi) & (r.q_bound > 0.0);
+      const double qb = r.q_bound * static_cast<double>(meets);
+      RaiseMax(max_o_, ad.o, qb, sum_o);
+      RaiseMax(max_p_, ad.p, qb, sum_p);
+      kept[count] = static_cast<int>(k);
+      count += meets ? 1 : 0;
+    }
+    num_range_cells_ = count;
+    return std::min(sum_o, sum_p);
+  }
   double RangeBound(double lo, double hi) {
     ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
-    for (size_t k = 0; k < admitted_.size(); ++k) {
+    for (int x = 0; x < num_range_cells_; ++x) {
+      const int k = range_cells_[x];
       const Relaxed& r = relaxed_[k];
       const Admission& ad = admitted_[k];
       const double qb = r.q_bound * static_cast<double>(r.Overlaps(lo, hi));
@@ -907,7 +929,7 @@ class FastMatcher {
         const double t = (s - s_min) * inv_width;
         return t < kLockBins ? (t > 0.0 ? static_cast<int>(t) : 0) : kLockBins - 1;
       };
-      if (RangeBound(s_min, s_max) * (1.0 + 1e-9) + 1e-9 < Threshold()) return;
+      if (RangeBoundAll(s_min, s_max) * (1.0 + 1e-9) + 1e-9 < Threshold()) return;
       bool bin_used[kLockBins] = {};
       for (const PendingLock& lock : locks_) bin_used[bin_of(lock.s)] = true;
       // Halves of the range, then halves of those that reach the threshold, down to single
@@ -945,8 +967,9 @@ class FastMatcher {
       return x.s < y.s;  // the order only affects how early the bound prunes
     });
     ResetLockBounds();
-    for (size_t k = 0; k < admitted_.size(); ++k) {
-      const Relaxed& r = relaxed_[k];  // empty intervals (a dead cell) add nothing
+    for (int x = 0; x < num_range_cells_; ++x) {
+      const int k = range_cells_[x];  // the others contain no lock
+      const Relaxed& r = relaxed_[k];  // empty intervals add nothing
       AddToLocks(r.lo1, r.hi1, r.q_bound, admitted_[k].o, admitted_[k].p);
       AddToLocks(r.lo2, r.hi2, r.q_bound, admitted_[k].o, admitted_[k].p);
     }
@@ -1208,6 +1231,9 @@ class FastMatcher {
   int num_items_ = 0;
   std::vector<PendingLock> lock_stage_;  // the second locks before they are filtered
   std::vector<Admission> admit_stage_;   // Admit's pairs before they are filtered
+  // The admitted cells whose relaxed support meets the current locks' range (RangeBoundAll).
+  std::vector<int> range_cells_;
+  int num_range_cells_ = 0;
   std::vector<Active> active_stage_;     // EvaluateLock's cells before they are filtered
   std::vector<double> base_o_, base_p_, row_add_, col_add_;
   std::vector<double> excess_o_, excess_p_;
