@@ -35,7 +35,7 @@ double Widen(double x) { return 1e-9 * (1.0 + std::abs(x)); }
 // Raises best[key] to at least v and adds the increase to `sum`, so that `sum` stays the sum of
 // best[] (the row and column bounds: per segment the largest q of its cells). No branch: which
 // cell raises a maximum is data-dependent.
-void RaiseMax(std::vector<double>& best, int key, double v, double& sum) {
+void RaiseMax(double* best, int key, double v, double& sum) {
   const double m = std::max(best[key], v);
   sum += m - best[key];
   best[key] = m;
@@ -625,8 +625,8 @@ class FastMatcher {
     ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
     for (const Cell& c : cells_) {
-      RaiseMax(max_o_, c.o, c.q_ub, sum_o);
-      RaiseMax(max_p_, c.p, c.q_ub, sum_p);
+      RaiseMax(max_o_.data(), c.o, c.q_ub, sum_o);
+      RaiseMax(max_p_.data(), c.p, c.q_ub, sum_p);
     }
     if (std::min(sum_o, sum_p) < Threshold()) return -1;
     return cell_a;
@@ -712,16 +712,20 @@ class FastMatcher {
   double RangeBoundAll(double lo, double hi) {
     ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
+    double* max_o = max_o_.data();
+    double* max_p = max_p_.data();
+    const Relaxed* rel = relaxed_.data();
+    const Admission* adm = admitted_.data();
     int* kept = range_cells_.data();
     int count = 0;
-    for (size_t k = 0; k < admitted_.size(); ++k) {
-      const Relaxed& r = relaxed_[k];
-      const Admission& ad = admitted_[k];
+    const int n = static_cast<int>(admitted_.size());
+    for (int k = 0; k < n; ++k) {
+      const Relaxed& r = rel[k];
       const bool meets = r.Overlaps(lo, hi) & (r.q_bound > 0.0);
       const double qb = r.q_bound * static_cast<double>(meets);
-      RaiseMax(max_o_, ad.o, qb, sum_o);
-      RaiseMax(max_p_, ad.p, qb, sum_p);
-      kept[count] = static_cast<int>(k);
+      RaiseMax(max_o, adm[k].o, qb, sum_o);
+      RaiseMax(max_p, adm[k].p, qb, sum_p);
+      kept[count] = k;
       count += meets ? 1 : 0;
     }
     num_range_cells_ = count;
@@ -730,13 +734,16 @@ class FastMatcher {
   double RangeBound(double lo, double hi) {
     ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
+    double* max_o = max_o_.data();
+    double* max_p = max_p_.data();
+    const Relaxed* rel = relaxed_.data();
+    const Admission* adm = admitted_.data();
+    const int* cells = range_cells_.data();
     for (int x = 0; x < num_range_cells_; ++x) {
-      const int k = range_cells_[x];
-      const Relaxed& r = relaxed_[k];
-      const Admission& ad = admitted_[k];
-      const double qb = r.q_bound * static_cast<double>(r.Overlaps(lo, hi));
-      RaiseMax(max_o_, ad.o, qb, sum_o);
-      RaiseMax(max_p_, ad.p, qb, sum_p);
+      const int k = cells[x];
+      const double qb = rel[k].q_bound * static_cast<double>(rel[k].Overlaps(lo, hi));
+      RaiseMax(max_o, adm[k].o, qb, sum_o);
+      RaiseMax(max_p, adm[k].p, qb, sum_p);
     }
     return std::min(sum_o, sum_p);
   }
@@ -887,16 +894,27 @@ class FastMatcher {
     if (ra.Dead()) return;
     // The second locks (k, l) in P_ij \ {(i, j)}: their shifts xi_kl (5.17) and transforms.
     // Written always and kept when valid, without branches on the data-dependent tests.
+    // The start cell's support is usually the whole line, and in cyclic mode Admit already
+    // left out the pairs that break the order (row i and column j), so both tests are made
+    // only when needed (the conditions hold for the whole loop).
+    const bool check_a = !(ra.lo1 == -kInf && ra.hi1 == kInf);
+    const bool check_order = !cyclic_;
+    const int count = static_cast<int>(admitted_.size());
+    const Admission* adm = admitted_.data();
+    const Relaxed* rel = relaxed_.data();
+    const ShiftFrameStats* frame_o = frame_o_.data();
+    const ShiftFrameStats* frame_p = frame_p_;
+    PendingLock* stage = lock_stage_.data();
     int num_locks = 0;
-    for (int b = 0; b < static_cast<int>(admitted_.size()); ++b) {
-      const Admission& ab = admitted_[b];
-      const SecondShift shift =
-          ShiftOfLock(frame_o_[ab.o], frame_p_[ab.p], min_sin_);  // (5.17)
+    for (int b = 0; b < count; ++b) {
+      const Admission& ab = adm[b];
+      const SecondShift shift = ShiftOfLock(frame_o[ab.o], frame_p[ab.p], min_sin_);  // (5.17)
       const double s = -shift.xi_m;
       // The start pair and the second lock must themselves have q > 0 to be on a path.
-      const bool valid = (b != ad_a) & ra.Contains(s) & relaxed_[b].Contains(s) &
-                         matcher_internal::LockOrderValid(cyclic_, i, j, ab.o, ab.p);
-      lock_stage_[num_locks] = {b, s};
+      bool valid = (b != ad_a) & rel[b].Contains(s);
+      if (check_a) valid &= ra.Contains(s);
+      if (check_order) valid &= matcher_internal::LockOrderValid(cyclic_, i, j, ab.o, ab.p);
+      stage[num_locks] = {b, s};
       num_locks += valid ? 1 : 0;
     }
     locks_.assign(lock_stage_.begin(), lock_stage_.begin() + num_locks);
@@ -1057,8 +1075,8 @@ class FastMatcher {
       stage[count_active].q = q;
       count_active += q > 0.0 ? 1 : 0;  // dropouts are left out
       const double q_pos = q > 0.0 ? q : 0.0;
-      RaiseMax(lock_max_o_, c.o, q_pos, sum_o);
-      RaiseMax(lock_max_p_, c.p, q_pos, sum_p);
+      RaiseMax(lock_max_o_.data(), c.o, q_pos, sum_o);
+      RaiseMax(lock_max_p_.data(), c.p, q_pos, sum_p);
     }
     active_.assign(stage, stage + count_active);
     for (const Active& ax : active_) {
