@@ -264,6 +264,12 @@ class FastMatcher {
     }
     PrecomputeReferenceFrames();
     raxis_o_.resize(m_);
+    scatter_o_.resize(m_);
+    for (int o = 0; o < m_; ++o) {
+      const LineSegment& seg = test.segments[o];
+      const double w = std::max(seg.num_points - 1, 0);
+      scatter_o_[o] = {w * seg.covariance(0, 0), w * seg.covariance(0, 1), w * seg.covariance(1, 1)};
+    }
     mean0_.resize(m_);
     cov0_.resize(m_);
     frame_o_.resize(m_);
@@ -488,17 +494,29 @@ class FastMatcher {
   void TransformTest(const FirstLock& first) {
     const Eigen::Matrix2d rot = first.T0.rotation();
     rot_ = rot;
-    const Eigen::Vector2d t0 = first.T0.translation();
-    // The shift frame's axis in the test frame: the covariances need not be turned for it.
-    const Eigen::Vector2d ex_test = rot.transpose() * first.direction;
+    const double c = rot(0, 0), sn = rot(1, 0);
+    const double tx = first.T0.translation().x(), ty = first.T0.translation().y();
+    // The shift frame (x along l_j, y across it) in the reference frame, and its x axis in the
+    // test frame (e), where the scatter (M - 1) C of each segment is given: the covariances
+    // need not be turned. With S = (M - 1) C and f = (-e_y, e_x), sxx = e' S e, syy = f' S f
+    // and sxy = f' S e.
+    const double ux = first.direction.x(), uy = first.direction.y();
+    const double ex = c * ux + sn * uy, ey = -sn * ux + c * uy;
+    const double xx = ex * ex, yy = ey * ey, xy = ex * ey;
     for (int o = 0; o < m_; ++o) {
       const LineSegment& seg = test_.segments[o];
-      mean0_[o] = t0 + rot * seg.mean;
-      normal0_[o] = rot * seg.v2;
-      raxis_o_[o] = rot * axes_o_[o].minor;
-      if (!statistical_) alpha0_[o] = NormalizeAngle(std::atan2(normal0_[o].y(), normal0_[o].x()));
-      frame_o_[o] =
-          InShiftFrame(mean0_[o], seg.covariance, seg.num_points, first.direction, ex_test);
+      const double mx = tx + c * seg.mean.x() - sn * seg.mean.y();
+      const double my = ty + sn * seg.mean.x() + c * seg.mean.y();
+      mean0_[o] = Eigen::Vector2d(mx, my);
+      const Eigen::Vector2d& minor = axes_o_[o].minor;
+      raxis_o_[o] = Eigen::Vector2d(c * minor.x() - sn * minor.y(), sn * minor.x() + c * minor.y());
+      const Scatter& sc = scatter_o_[o];
+      ShiftFrameStats& f = frame_o_[o];
+      f.mx = ux * mx + uy * my;
+      f.my = -uy * mx + ux * my;
+      f.sxx = sc.s00 * xx + 2.0 * sc.s01 * xy + sc.s11 * yy;
+      f.syy = sc.s00 * yy - 2.0 * sc.s01 * xy + sc.s11 * xx;
+      f.sxy = sc.s01 * (xx - yy) + (sc.s11 - sc.s00) * xy;
     }
   }
 
@@ -604,7 +622,12 @@ class FastMatcher {
   // rotation-invariant bound rules the start pair out. With `relaxed`, only cells whose relaxed
   // support overlaps [s_lo, s_hi] are modelled: the others have q = 0 at every shift in it.
   int BuildExactCells(int ad_a, bool relaxed, double s_lo, double s_hi) {
-    for (int o = 0; o < m_; ++o) cov0_[o] = rot_ * test_.segments[o].covariance * rot_.transpose();
+    for (int o = 0; o < m_; ++o) {
+      const LineSegment& seg = test_.segments[o];
+      cov0_[o] = rot_ * seg.covariance * rot_.transpose();
+      normal0_[o] = rot_ * seg.v2;
+      if (!statistical_) alpha0_[o] = NormalizeAngle(std::atan2(normal0_[o].y(), normal0_[o].x()));
+    }
     cells_.clear();
     cell_of_.assign(admitted_.size(), -1);
     int cell_a = -1;
@@ -1266,6 +1289,11 @@ class FastMatcher {
   const double* inv_a1_p_ = nullptr;
   const double* inv_b1_p_ = nullptr;
   std::vector<Eigen::Vector2d> raxis_o_;  // minor axes of the test segments after it
+  // (M - 1) C of each test segment, in its own frame (TransformTest).
+  struct Scatter {
+    double s00 = 0.0, s01 = 0.0, s11 = 0.0;
+  };
+  std::vector<Scatter> scatter_o_;
   std::vector<Relaxed> relaxed_;          // parallel to admitted_
   std::vector<int> cell_of_;              // admitted_ index -> cells_ index or -1
   Eigen::Vector2d dir_ = Eigen::Vector2d::UnitY();  // shift direction of the current first lock
