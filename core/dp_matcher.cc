@@ -89,14 +89,18 @@ struct PairConstants {
   // Rotation-invariant bound on |e| (see Cell) for q > 0 (5.13, 5.15), metres: +inf when it
   // does not apply, < 0 when q = 0 whatever the transform.
   double e_max = kInf;
-  // How RelaxCell treats the pair: q = 0 whatever the transform, no constraint (the geometrical
+  // How RelaxAll treats the pair: q = 0 whatever the transform, no constraint (the geometrical
   // measure, ill-defined axes, no finite e_max), or the cone model.
   enum Relax : unsigned char { kDead, kUnconstrained, kModel };
   Relax relax = kUnconstrained;
+  // The same for RelaxAll's selects: 1 for kModel, else 0; the support of the cell when the
+  // model does not apply, [-inf, inf] or empty (kDead).
+  double model = 0.0;
+  double fallback_lo = -kInf, fallback_hi = kInf;
 };
 
 // The relaxed model of an admitted cell: a superset of the shifts s at which q(o, p) > 0, as at
-// most two intervals, and an upper bound of q. It costs no eigen-decomposition (see RelaxCell),
+// most two intervals, and an upper bound of q. It costs no eigen-decomposition (see RelaxAll),
 // so a start pair whose locks all fail the bound built from it is never modelled exactly.
 struct Relaxed {
   double lo1 = -kInf, hi1 = kInf, lo2 = kInf, hi2 = -kInf;
@@ -120,7 +124,7 @@ struct SegmentAxes {
   double lambda1 = 0.0, lambda2 = 0.0;  // eigenvalues (4.6), lambda2 clamped at 0
   Eigen::Vector2d minor = Eigen::Vector2d::UnitX();  // unit eigenvector of lambda2 (4.10)
   // The axes are well defined (lambda2 <= lambda1 / 2, finite): only then is the relaxed model
-  // of RelaxCell used; otherwise the cell is taken as possibly active everywhere.
+  // of RelaxAll used; otherwise the cell is taken as possibly active everywhere.
   bool line_like = false;
 };
 
@@ -244,6 +248,8 @@ class FastMatcher {
     for (int p = 0; p < n_; ++p) {
       axes_p_[p] = AxesOf(ref.segments[p]);
       const Eigen::Vector2d& c = axes_p_[p].minor;
+      minor_px_.push_back(c.x());
+      minor_py_.push_back(c.y());
       cm_p_.push_back(c.dot(ref.segments[p].mean));
       tm_p_.push_back(-c.y() * ref.segments[p].mean.x() + c.x() * ref.segments[p].mean.y());
     }
@@ -260,6 +266,9 @@ class FastMatcher {
         } else {
           pc.relax = PairConstants::kModel;
         }
+        pc.model = pc.relax == PairConstants::kModel ? 1.0 : 0.0;
+        pc.fallback_lo = pc.relax == PairConstants::kDead ? kInf : -kInf;
+        pc.fallback_hi = pc.relax == PairConstants::kDead ? -kInf : kInf;
       }
     }
     PrecomputeReferenceFrames();
@@ -357,7 +366,7 @@ class FastMatcher {
     return pc;
   }
 
-  // |e| bound of the relaxed model (RelaxCell): q > 0 needs po + k_o e^2 < r_th^2 so (5.13,
+  // |e| bound of the relaxed model (RelaxAll): q > 0 needs po + k_o e^2 < r_th^2 so (5.13,
   // 5.15), and whatever the lock so <= lambda1_o and po >= lambda2_o (the variances along and
   // across any direction lie between the eigenvalues), so k_o e^2 < r_th^2 lambda1_o -
   // lambda2_o; the same for p. The slack covers the rounding of the rotated covariances.
@@ -490,7 +499,7 @@ class FastMatcher {
   }
 
   // The test segments after the first lock, as TransformSegment moves them, and the per-segment
-  // quantities of the shift frame (5.17) and of RelaxCell.
+  // quantities of the shift frame (5.17) and of RelaxAll.
   void TransformTest(const FirstLock& first) {
     const Eigen::Matrix2d rot = first.T0.rotation();
     rot_ = rot;
@@ -536,7 +545,7 @@ class FastMatcher {
         const Eigen::Vector2d& c = axes_p_[p].minor;
         a1_pj_[jp] = c.dot(u);
         b1_pj_[jp] = -c.y() * u.x() + c.x() * u.y();
-        // Reciprocals for RelaxCell; an infinite one (a1 = 0) is never selected there.
+        // Reciprocals for RelaxAll; an infinite one (a1 = 0) is never selected there.
         inv_a1_pj_[jp] = 1.0 / a1_pj_[jp];
         inv_b1_pj_[jp] = 1.0 / b1_pj_[jp];
       }
@@ -551,70 +560,78 @@ class FastMatcher {
     inv_b1_p_ = &inv_b1_pj_[static_cast<size_t>(j) * n_];
   }
 
-  // The relaxed model of an admitted cell (see Relaxed). Exact: q > 0 needs |e(s)| < e_max
-  // (MakeEMax) with e(s) = g . (m_o(s) - m_p), g the minor axis of C*_op (5.11, 5.14). In the
-  // double-angle form the deviator of C*_op is the weighted sum of those of C_o and C_p, so its
-  // axes lie between theirs: g is within beta of the minor axis c of C_p, cos(beta) = |c . c_o|
-  // after the first lock's rotation. Writing g = cos(t) c + sin(t) c_perp, |t| <= beta, gives
-  // |e| >= g(s) = cos(beta) |A(s)| - sin(beta) |B(s)| with A = c . d, B = c_perp . d, d =
-  // m_o(s) - m_p, both linear in s; g < e_max is then bounded by one interval or two rays (see
-  // below). Cells with beta > 45 degrees or ill-defined axes stay unconstrained.
-  Relaxed RelaxCell(const Admission& ad) const {
-    Relaxed r;
-    const PairConstants& pc = pair_[static_cast<size_t>(ad.o) * n_ + ad.p];
-    r.q_bound = pc.q_bound;
-    if (pc.relax == PairConstants::kUnconstrained) return r;
-    if (pc.relax == PairConstants::kDead) {
-      r.Kill();
-      return r;
-    }
-    const double E = pc.e_max;
-    const Eigen::Vector2d& c = axes_p_[ad.p].minor;
-    const Eigen::Vector2d& w = raxis_o_[ad.o];
-    double cb = std::abs(w.dot(c));
-    if (!(cb >= 0.7)) return r;
-    double sb = std::abs(w.x() * c.y() - w.y() * c.x());
-    cb -= 1e-6;  // widens the cone for rounding of the axes
-    sb += 1e-6;
-    const Eigen::Vector2d& m = mean0_[ad.o];
-    const double A0 = c.dot(m) - cm_p_[ad.p];
-    const double B0 = -c.y() * m.x() + c.x() * m.y() - tm_p_[ad.p];
-    if (!std::isfinite(A0) || !std::isfinite(B0)) return r;
-    const double A1 = a1_p_[ad.p];
-    const double B1 = b1_p_[ad.p];
-    const double ka = cb * std::abs(A1);
-    const double kb = sb * std::abs(B1);
-    // Two lower bounds of g, both valid everywhere; the support is within both. Every end point
-    // is widened by at least 1e-9 (1 + |x|) for rounding (the intervals only decide what is
-    // evaluated; q itself is always computed exactly).
-    // (a) Around the zero s_A of A: |A| = |A1| |s - s_A| and |B| <= |B(s_A)| + |B1| |s - s_A|,
-    //     so g < E needs |s - s_A| < (E + sb |B(s_A)|) / (cb |A1| - sb |B1|) when that is > 0.
-    //     Computed always and selected, as the test is data-dependent.
-    const double s_a = -A0 * inv_a1_p_[ad.p];
-    double half = (E + sb * std::abs(B0 + B1 * s_a)) / (ka - kb);
-    half += 1e-9 * (1.0 + std::abs(s_a) + half);
-    const bool bounded = ka > kb;
-    r.lo1 = bounded ? s_a - half : -kInf;
-    r.hi1 = bounded ? s_a + half : kInf;
-    // (b) Around the zero s_B of B: |A| >= |A(s_B)| - |A1| |s - s_B|, so g < E needs
-    //     |s - s_B| > (cb |A(s_B)| - E) / (cb |A1| + sb |B1|): a hole in the line.
-    if (B1 != 0.0) {
-      const double s_b = -B0 * inv_b1_p_[ad.p];
+  // The relaxed model of every admitted cell (see Relaxed), into relaxed_. Exact: q > 0 needs
+  // |e(s)| < e_max (MakeEMax) with e(s) = g . (m_o(s) - m_p), g the minor axis of C*_op (5.11,
+  // 5.14). In the double-angle form the deviator of C*_op is the weighted sum of those of C_o
+  // and C_p, so its axes lie between theirs: g is within beta of the minor axis c of C_p,
+  // cos(beta) = |c . c_o| after the first lock's rotation. Writing g = cos(t) c + sin(t) c_perp,
+  // |t| <= beta, gives |e| >= g(s) = cos(beta) |A(s)| - sin(beta) |B(s)| with A = c . d,
+  // B = c_perp . d, d = m_o(s) - m_p, both linear in s. Two lower bounds of g follow, both
+  // valid everywhere, so the support is within both:
+  // (a) Around the zero s_A of A: |A| = |A1| |s - s_A| and |B| <= |B(s_A)| + |B1| |s - s_A|,
+  //     so g < E needs |s - s_A| < (E + sb |B(s_A)|) / (cb |A1| - sb |B1|) when that is > 0.
+  // (b) Around the zero s_B of B: |A| >= |A(s_B)| - |A1| |s - s_B|, so g < E needs
+  //     |s - s_B| > (cb |A(s_B)| - E) / (cb |A1| + sb |B1|): a hole in the line.
+  // Cells with beta > 45 degrees or ill-defined axes stay unconstrained. One loop over the
+  // cells: the kind of a cell and which of the cases apply are data-dependent, so every case
+  // is computed and the right one selected rather than branched to.
+  void RelaxAll() {
+    const size_t count = admitted_.size();
+    relaxed_.resize(count);
+    constexpr double kMax = std::numeric_limits<double>::max();
+    for (size_t k = 0; k < count; ++k) {
+      const int o = admitted_[k].o, p = admitted_[k].p;
+      const PairConstants& pc = pair_[static_cast<size_t>(o) * n_ + p];
+      const double E = pc.e_max;
+      const double cx = minor_px_[p], cy = minor_py_[p];
+      const double wx = raxis_o_[o].x(), wy = raxis_o_[o].y();
+      const double mx = mean0_[o].x(), my = mean0_[o].y();
+      const double cb_raw = std::abs(wx * cx + wy * cy);
+      // The cone is widened for rounding of the axes.
+      const double cb = cb_raw - 1e-6;
+      const double sb = std::abs(wx * cy - wy * cx) + 1e-6;
+      const double A0 = cx * mx + cy * my - cm_p_[p];
+      const double B0 = -cy * mx + cx * my - tm_p_[p];
+      const double A1 = a1_p_[p];
+      const double B1 = b1_p_[p];
+      const double ka = cb * std::abs(A1);
+      const double kb = sb * std::abs(B1);
+      // (a): an interval around s_a when cb |A1| > sb |B1|. Every end point is widened by at
+      // least 1e-9 (1 + |x|) for rounding (the intervals only decide what is evaluated; q
+      // itself is always computed exactly).
+      const double s_a = -A0 * inv_a1_p_[p];
+      double half = (E + sb * std::abs(B0 + B1 * s_a)) / (ka - kb);
+      half += 1e-9 * (1.0 + std::abs(s_a) + half);
+      const bool bounded = ka > kb;
+      double lo1 = bounded ? s_a - half : -kInf;
+      double hi1 = bounded ? s_a + half : kInf;
+      // (b): a hole of radius rho around s_b (none when B1 = 0: rho is then NaN or not > 0).
+      const double s_b = -B0 * inv_b1_p_[p];
       double rho = (cb * std::abs(A0 + A1 * s_b) - E) / (ka + kb);
       rho -= 1e-9 * (1.0 + std::abs(s_b) + std::abs(rho));
-      if (rho > 0.0) {
-        const double hi = r.hi1;
-        r.hi1 = std::min(hi, s_b - rho);
-        r.lo2 = std::max(r.lo1, s_b + rho);
-        r.hi2 = hi;
-      }
+      const double rho_b = B1 != 0.0 ? rho : -1.0;
+      const double hi = hi1;
+      hi1 = rho_b > 0.0 ? std::min(hi, s_b - rho) : hi1;
+      const double lo2 = rho_b > 0.0 ? std::max(lo1, s_b + rho) : kInf;
+      const double hi2 = rho_b > 0.0 ? hi : -kInf;
+      // The model applies to kModel pairs within 45 degrees, with finite inputs and results;
+      // otherwise the cell gets its pair's fallback (unconstrained, or empty for kDead). Each
+      // select tests one comparison, which the compiler turns into conditional moves.
+      double model = pc.model;
+      model = cb_raw >= 0.7 ? model : 0.0;
+      model = std::abs(A0) <= kMax ? model : 0.0;
+      model = std::abs(B0) <= kMax ? model : 0.0;
+      model = lo1 == lo1 ? model : 0.0;
+      model = hi1 == hi1 ? model : 0.0;
+      model = lo2 == lo2 ? model : 0.0;
+      model = hi2 == hi2 ? model : 0.0;
+      Relaxed& r = relaxed_[k];
+      r.q_bound = pc.q_bound;
+      r.lo1 = model > 0.0 ? lo1 : pc.fallback_lo;
+      r.hi1 = model > 0.0 ? hi1 : pc.fallback_hi;
+      r.lo2 = model > 0.0 ? lo2 : kInf;
+      r.hi2 = model > 0.0 ? hi2 : -kInf;
     }
-    if (std::isnan(r.lo1) || std::isnan(r.hi1) || std::isnan(r.lo2) || std::isnan(r.hi2)) {
-      Relaxed unconstrained;
-      unconstrained.q_bound = r.q_bound;
-      return unconstrained;
-    }
-    return r;  // both intervals empty: Dead()
   }
 
   // Models the admitted cells exactly into cells_ (in admitted_ order, i.e. DP order) and
@@ -910,9 +927,8 @@ class FastMatcher {
     SelectReference(j);
     TransformTest(first);
 
-    // Stage 1, relaxed: supports and bounds without eigen-decompositions (RelaxCell).
-    relaxed_.resize(admitted_.size());
-    for (size_t k = 0; k < admitted_.size(); ++k) relaxed_[k] = RelaxCell(admitted_[k]);
+    // Stage 1, relaxed: supports and bounds without eigen-decompositions (RelaxAll).
+    RelaxAll();
     const Relaxed& ra = relaxed_[ad_a];
     if (ra.Dead()) return;
     // The second locks (k, l) in P_ij \ {(i, j)}: their shifts xi_kl (5.17) and transforms.
@@ -1280,6 +1296,7 @@ class FastMatcher {
   std::vector<double> excess_o_, excess_p_;
   std::vector<SegmentAxes> axes_o_, axes_p_;
   std::vector<double> cm_p_, tm_p_;  // c . m_p and c_perp . m_p per reference segment
+  std::vector<double> minor_px_, minor_py_;  // c, the minor axis of each reference segment
   // Per (j, p): the shift frame of p, c . u and c_perp . u for u = v1_j; the pointers select j.
   std::vector<ShiftFrameStats> frame_pj_;
   std::vector<double> a1_pj_, b1_pj_, inv_a1_pj_, inv_b1_pj_;
