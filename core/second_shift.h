@@ -50,25 +50,27 @@ inline SecondShift OptimalSecondShiftInFrameSin(double dx, double dy, double sxx
   const double b = -2.0 * sxy;  // B of (5.17)
   // A/B + sgn(B) sqrt(1 + (A/B)^2) = -cot(theta), theta the angle of the pooled major axis
   // against x (cos 2 theta = A / R, sin 2 theta = -B / R, R = sqrt(A^2 + B^2)). The half-angle
-  // identities give cot(theta) and sin^2(theta) without a division by B and without
-  // trigonometric calls: cot = (1 + cos 2t) / sin 2t = sin 2t / (1 - cos 2t), whichever
-  // denominator is the larger, and sin^2 = (1 - cos 2t) / 2.
+  // identities give cot(theta) = (R + A) / -B = -B / (R - A) (the two are equal as
+  // R^2 - A^2 = B^2; the one without cancellation is used) and sin^2(theta) = (R - A) / 2R,
+  // with R - A = B^2 / (R + A) for A >= 0. No trigonometric call, and one division.
   SecondShift out;
   const double r = std::sqrt(a * a + b * b);
   if (!(r > 0.0)) {
     out.xi_m = std::isfinite(dx) ? dx : 0.0;  // isotropic pooled scatter: no direction at all
     return out;
   }
-  const double cos2 = a / r;
-  const double sin2 = -b / r;
-  const double sin_sq = 0.5 * (1.0 - cos2);
-  out.well_conditioned = sin_sq >= min_sin * min_sin && sin_sq > 0.0;
-  if (out.well_conditioned) {
-    const double cot = cos2 >= 0.0 ? (1.0 + cos2) / sin2 : sin2 / (1.0 - cos2);
-    out.xi_m = dx - dy * cot;  // (5.17)
-  } else {
-    out.xi_m = dx;  // the boundary case of (5.17): means aligned along the line
-  }
+  const bool a_pos = a >= 0.0;
+  const double num = a_pos ? r + a : -b;
+  const double den = a_pos ? -b : r - a;
+  // sin^2(theta) >= min_sin^2 and > 0, i.e. R - A >= 2 R min_sin^2 and R - A > 0, without
+  // dividing: for A >= 0 both sides are multiplied by R + A > 0.
+  const double m2 = 2.0 * r * min_sin * min_sin;
+  const double lhs = a_pos ? b * b : r - a;
+  const double rhs = a_pos ? m2 * (r + a) : m2;
+  out.well_conditioned = (lhs >= rhs) & (lhs > 0.0);
+  const double cot = num / den;
+  // (5.17), or its boundary case: means aligned along the line.
+  out.xi_m = out.well_conditioned ? dx - dy * cot : dx;
   if (!std::isfinite(out.xi_m)) {
     out.xi_m = std::isfinite(dx) ? dx : 0.0;
     out.well_conditioned = false;
