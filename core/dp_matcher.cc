@@ -291,11 +291,11 @@ class FastMatcher {
     cells_.reserve(static_cast<size_t>(m_) * n_);
     admitted_.reserve(static_cast<size_t>(m_) * n_);
     locks_.reserve(static_cast<size_t>(m_) * n_);
-    active_.reserve(static_cast<size_t>(m_) * n_);
+    active_.resize(static_cast<size_t>(m_) * n_);
+    chosen_.resize(static_cast<size_t>(m_) * n_);
     lock_stage_.resize(static_cast<size_t>(m_) * n_);
     admit_stage_.resize(static_cast<size_t>(m_) * n_);
     range_cells_.resize(static_cast<size_t>(m_) * n_);
-    active_stage_.resize(static_cast<size_t>(m_) * n_);
     items_.resize(static_cast<size_t>(2) * m_ * n_);
   }
 
@@ -660,6 +660,10 @@ class FastMatcher {
       if (k == ad_a) cell_a = cell_of_[k];
     }
     if (cell_a < 0) return -1;
+    cell_keys_.resize(cells_.size());
+    for (size_t x = 0; x < cells_.size(); ++x) {
+      cell_keys_[x] = {cells_[x].lo, cells_[x].hi, cells_[x].ro, cells_[x].rp};
+    }
 
     // The same bound with the exact q_ub of the modelled cells.
     ResetMaxima();
@@ -1091,36 +1095,38 @@ class FastMatcher {
     // Active cells of R0 (linear only), R1 and R2 (5.26), in DP order, with their q.
     // The selection is computed without branches (write always, advance when kept): which
     // cells pass is data-dependent.
-    Active* stage = active_stage_.data();
+    int* chosen = chosen_.data();
     int kept = 0;
-    for (int idx = 0; idx < static_cast<int>(cells_.size()); ++idx) {
-      const Cell& c = cells_[idx];
+    const CellKey* keys = cell_keys_.data();
+    const int num_cells = static_cast<int>(cell_keys_.size());
+    for (int idx = 0; idx < num_cells; ++idx) {
+      const CellKey& c = keys[idx];
       const bool r0 = (c.ro < ao) & (c.rp < ap);
       const bool r1 = (c.ro > ao) & (c.ro < bo) & (c.rp > ap) & (c.rp < bp);
       const bool r2 = (c.ro > bo) & (c.rp > bp);
       const bool keep = (s >= c.lo) & (s <= c.hi) & (idx != cell_a) & (idx != cell_b) &
                         (r0 | r1 | r2);
-      stage[kept] = {idx, c.ro, c.rp, static_cast<int>(r1) + 2 * static_cast<int>(r2), 0.0, 0.0,
-                     kPredNone};
+      chosen[kept] = idx;
       kept += keep ? 1 : 0;
     }
+    Active* active = active_.data();
     int count_active = 0;
     double sum_o = 0.0, sum_p = 0.0;
     for (int x = 0; x < kept; ++x) {
-      const Active ax = stage[x];
-      const Cell& c = cells_[ax.cell];
+      const int idx = chosen[x];
+      const Cell& c = cells_[idx];
       const double q = Eval(c, s);
-      stage[count_active] = ax;
-      stage[count_active].q = q;
+      const int region = ((c.ro > ao) & (c.ro < bo)) ? 1 : (c.ro > bo ? 2 : 0);
+      active[count_active] = {idx, c.ro, c.rp, region, q, 0.0, kPredNone};
       count_active += q > 0.0 ? 1 : 0;  // dropouts are left out
       const double q_pos = q > 0.0 ? q : 0.0;
       RaiseMax(lock_max_o_.data(), c.o, q_pos, sum_o);
       RaiseMax(lock_max_p_.data(), c.p, q_pos, sum_p);
     }
-    active_.assign(stage, stage + count_active);
-    for (const Active& ax : active_) {
-      lock_max_o_[cells_[ax.cell].o] = 0.0;
-      lock_max_p_[cells_[ax.cell].p] = 0.0;
+    num_active_ = count_active;
+    for (int x = 0; x < count_active; ++x) {
+      lock_max_o_[cells_[active[x].cell].o] = 0.0;
+      lock_max_p_[cells_[active[x].cell].p] = 0.0;
     }
     // Exact bound: a path holds both locks and uses each segment at most once.
     if (q_lo + q_hi + std::min(sum_o, sum_p) < tau) return 0.0;
@@ -1131,7 +1137,7 @@ class FastMatcher {
     // and the anchor that opens it. The list is in re-sorted test order and the regions are
     // ranges of it (R0 below the row of A, R1 between A and B, R2 beyond B), so each region is
     // one contiguous block.
-    const int count = static_cast<int>(active_.size());
+    const int count = num_active_;
     int block[4] = {0, 0, 0, count};
     for (int region = 1; region < 3; ++region) {
       int x = block[region - 1];
@@ -1270,7 +1276,16 @@ class FastMatcher {
   std::vector<PairConstants> pair_;
   std::vector<Admission> admitted_;
   std::vector<Cell> cells_;
+  // EvaluateLock's active cells (the first num_active_; a fixed-size buffer) and the cells it
+  // chose before evaluating them; per cell of cells_, the fields its selection reads.
   std::vector<Active> active_;
+  int num_active_ = 0;
+  std::vector<int> chosen_;
+  struct CellKey {
+    double lo = 0.0, hi = 0.0;
+    int ro = 0, rp = 0;
+  };
+  std::vector<CellKey> cell_keys_;
   struct PendingLock {
     int cell;
     double s;
@@ -1291,7 +1306,6 @@ class FastMatcher {
   // The admitted cells whose relaxed support meets the current locks' range (RangeBoundAll).
   std::vector<int> range_cells_;
   int num_range_cells_ = 0;
-  std::vector<Active> active_stage_;     // EvaluateLock's cells before they are filtered
   std::vector<double> base_o_, base_p_, row_add_, col_add_;
   std::vector<double> excess_o_, excess_p_;
   std::vector<SegmentAxes> axes_o_, axes_p_;
