@@ -220,11 +220,20 @@ class FastMatcher {
         const double r = matcher_internal::PairRotation(test.segments[o], ref.segments[p]);
         pair_rotation_[op] = r;
         list.push_back({r, op});
-        list.push_back({r - 2.0 * kPi, op});
-        list.push_back({r + 2.0 * kPi, op});
       }
     }
+    // The rotations lie in [-pi, pi), so the sorted copies at -2 pi and +2 pi are the sorted
+    // list's own blocks before and after it: one sort of m n instead of 3 m n. Rounding at
+    // the block edges (or NaN) is caught by the check, which then sorts the whole list.
     std::sort(list.begin(), list.end());
+    const size_t base = list.size();
+    list.resize(3 * base);
+    for (size_t k = 0; k < base; ++k) {
+      list[base + k] = list[k];
+      list[k].first -= 2.0 * kPi;
+      list[2 * base + k] = {list[base + k].first + 2.0 * kPi, list[base + k].second};
+    }
+    if (!std::is_sorted(list.begin(), list.end())) std::sort(list.begin(), list.end());
     rot_key_.resize(list.size());
     rot_op_.resize(list.size());
     for (size_t k = 0; k < list.size(); ++k) {
@@ -304,22 +313,27 @@ class FastMatcher {
     // Start pairs with long segments first: they are the most likely true correspondences, so
     // a good Q is found early and the bound prunes more of the rest. The order does not change
     // the result.
-    std::vector<std::pair<double, int>> order;
-    order.reserve(static_cast<size_t>(m_) * n_);
-    for (int i = 0; i < m_; ++i) {
-      for (int j = 0; j < n_; ++j) {
-        const double len =
-            std::min(test_.segments[i].length_m(), ref_.segments[j].length_m());
-        order.push_back({-len, i * n_ + j});
-      }
-    }
-    std::sort(order.begin(), order.end());
-
+    // The pairs come in the order of min(length_i, length_j) without sorting all m n of them:
+    // the segments of both scans are taken longest first, and each one taken pairs with those
+    // of the other scan taken before it (in index order, as ties were ordered before).
+    std::vector<std::pair<double, int>> segments;  // (-length, i) or (-length, m + j)
+    segments.reserve(static_cast<size_t>(m_) + n_);
+    for (int i = 0; i < m_; ++i) segments.push_back({-test_.segments[i].length_m(), i});
+    for (int j = 0; j < n_; ++j) segments.push_back({-ref_.segments[j].length_m(), m_ + j});
+    std::sort(segments.begin(), segments.end());
+    std::vector<int> taken_test, taken_ref;  // sorted by index
+    taken_test.reserve(m_);
+    taken_ref.reserve(n_);
     std::vector<LockResult> candidates;
-    for (const auto& [unused, ij] : order) {
-      const int i = ij / n_;
-      const int j = ij % n_;
-      ProcessStartPair(i, j, candidates);
+    for (const auto& [unused, id] : segments) {
+      if (id < m_) {
+        for (int j : taken_ref) ProcessStartPair(id, j, candidates);
+        taken_test.insert(std::upper_bound(taken_test.begin(), taken_test.end(), id), id);
+      } else {
+        const int j = id - m_;
+        for (int i : taken_test) ProcessStartPair(i, j, candidates);
+        taken_ref.insert(std::upper_bound(taken_ref.begin(), taken_ref.end(), j), j);
+      }
     }
     const auto path_of = [this](const LockResult& c) {
       std::vector<SegmentPair> path;
