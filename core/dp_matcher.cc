@@ -690,6 +690,23 @@ class FastMatcher {
     return cell_a;
   }
 
+  // Sorts locks_ by s. A start pair has a few dozen locks: insertion sort mispredicts about
+  // once per lock (its inner loop's exit), std::sort about twice as often.
+  void SortLocksByShift() {
+    const size_t count = locks_.size();
+    if (count > 48) {
+      std::sort(locks_.begin(), locks_.end(),
+                [](const PendingLock& x, const PendingLock& y) { return x.s < y.s; });
+      return;
+    }
+    for (size_t x = 1; x < count; ++x) {
+      const PendingLock v = locks_[x];
+      size_t y = x;
+      for (; y > 0 && locks_[y - 1].s > v.s; --y) locks_[y] = locks_[y - 1];
+      locks_[y] = v;
+    }
+  }
+
   // Per-lock bounds over locks_ (sorted by s). Every cell of a lock's path has q > 0 at its s,
   // and a path uses each test and each reference segment at most once, so Q_max,ijkl (5.24) is
   // at most the sum over the test segments o of the largest weight among the supports of cells
@@ -1038,9 +1055,7 @@ class FastMatcher {
       }
       locks_.resize(kept_in_bins);
     }
-    std::sort(locks_.begin(), locks_.end(), [](const PendingLock& x, const PendingLock& y) {
-      return x.s < y.s;  // the order only affects how early the bound prunes
-    });
+    SortLocksByShift();  // the per-lock bounds search the shifts
     ResetLockBounds();
     for (int x = 0; x < num_range_cells_; ++x) {
       const int k = range_cells_[x];  // the others contain no lock
