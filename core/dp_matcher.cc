@@ -614,11 +614,14 @@ class FastMatcher {
       // least 1e-9 (1 + |x|) for rounding (the intervals only decide what is evaluated; q
       // itself is always computed exactly).
       const double s_a = -A0 * inv_a1_p_[p];
-      double half = (E + sb * std::abs(B0 + B1 * s_a)) / (ka - kb);
-      half += 1e-9 * (1.0 + std::abs(s_a) + half);
-      const bool bounded = ka > kb;
-      double lo1 = bounded ? s_a - half : -kInf;
-      double hi1 = bounded ? s_a + half : kInf;
+      // Bounded iff ka > kb: the quotient is then > 0, otherwise < 0 (or +inf when ka = kb,
+      // also the whole line). The widening keeps its sign, so that the test can be made on
+      // the widened value, which the compiler then selects rather than branches on.
+      const double raw = (E + sb * std::abs(B0 + B1 * s_a)) / (ka - kb);
+      const double half = raw * (1.0 + 1e-9) + std::copysign(1e-9 * (1.0 + std::abs(s_a)), raw);
+      const double h = half > 0.0 ? half : kInf;
+      double lo1 = s_a - h;
+      double hi1 = s_a + h;
       // (b): a hole of radius rho around s_b (none when B1 = 0: rho is then NaN or not > 0).
       const double s_b = -B0 * inv_b1_p_[p];
       double rho = (cb * std::abs(A0 + A1 * s_b) - E) / (ka + kb);
