@@ -26,3 +26,7 @@ target_link_libraries(panoloc_core PUBLIC
   Threads::Threads
 )
 panoloc_set_warnings(panoloc_core)
+# The matcher's inner loops are short, fixed-shape loops over a few dozen cells: unrolling them
+# measurably helps (bench/matcher_bench, about 4%), and std::sqrt need not set errno there.
+# Neither changes a result.
+set_source_files_properties(dp_matcher.cc PROPERTIES COMPILE_OPTIONS "-funroll-loops;-fno-math-errno")
