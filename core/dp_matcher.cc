@@ -303,6 +303,7 @@ class FastMatcher {
     active_.resize(static_cast<size_t>(m_) * n_);
     chosen_.resize(static_cast<size_t>(m_) * n_);
     lock_stage_.resize(static_cast<size_t>(m_) * n_);
+    sort_keys_.resize(static_cast<size_t>(m_) * n_);
     admit_stage_.resize(static_cast<size_t>(m_) * n_);
     range_cells_.resize(static_cast<size_t>(m_) * n_);
     items_.resize(static_cast<size_t>(2) * m_ * n_);
@@ -693,21 +694,26 @@ class FastMatcher {
     return cell_a;
   }
 
-  // Sorts locks_ by s. A start pair has a few dozen locks: insertion sort mispredicts about
-  // once per lock (its inner loop's exit), std::sort about twice as often.
+  // Sorts locks_ by s. A start pair has a few dozen locks; a comparison sort mispredicts on
+  // most of its comparisons there, so each lock's rank (the locks before it in the order: s
+  // smaller, or equal and earlier) is counted without branches, in O(count^2), and the locks
+  // are placed by rank. std::sort above 48 locks.
   void SortLocksByShift() {
-    const size_t count = locks_.size();
+    const int count = static_cast<int>(locks_.size());
     if (count > 48) {
       std::sort(locks_.begin(), locks_.end(),
                 [](const PendingLock& x, const PendingLock& y) { return x.s < y.s; });
       return;
     }
-    for (size_t x = 1; x < count; ++x) {
-      const PendingLock v = locks_[x];
-      size_t y = x;
-      for (; y > 0 && locks_[y - 1].s > v.s; --y) locks_[y] = locks_[y - 1];
-      locks_[y] = v;
+    double* keys = sort_keys_.data();
+    for (int x = 0; x < count; ++x) keys[x] = locks_[x].s;
+    for (int x = 0; x < count; ++x) {
+      const double v = keys[x];
+      int rank = 0;  // one loop of fixed length per lock, so that its exit is predicted
+      for (int y = 0; y < count; ++y) rank += (keys[y] < v) | ((keys[y] == v) & (y < x));
+      lock_stage_[rank] = locks_[x];
     }
+    std::copy(lock_stage_.begin(), lock_stage_.begin() + count, locks_.begin());
   }
 
   // Per-lock bounds over locks_ (sorted by s). Every cell of a lock's path has q > 0 at its s,
@@ -1334,6 +1340,7 @@ class FastMatcher {
   std::vector<Item> items_;  // the first num_items_ are current (a fixed-size buffer)
   int num_items_ = 0;
   std::vector<PendingLock> lock_stage_;  // the second locks before they are filtered
+  std::vector<double> sort_keys_;        // SortLocksByShift's keys
   std::vector<Admission> admit_stage_;   // Admit's pairs before they are filtered
   // The admitted cells whose relaxed support meets the current locks' range (RangeBoundAll).
   std::vector<int> range_cells_;
