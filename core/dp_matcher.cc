@@ -634,7 +634,7 @@ class FastMatcher {
       const double hi2 = rho_b > 0.0 ? hi : -kInf;
       // The model applies to kModel pairs within 45 degrees, with finite inputs and results;
       // otherwise the cell gets its pair's fallback (unconstrained, or empty for kDead). Each
-      // select tests one comparison, which the compiler turns into conditional moves.
+      // select tests one comparison, so that the compiler can select rather than branch.
       double model = pc.model;
       model = cb_raw >= 0.7 ? model : 0.0;
       model = std::abs(A0) <= kMax ? model : 0.0;
@@ -793,42 +793,33 @@ class FastMatcher {
   // the cells whose relaxed support meets [lo, hi]: over every admitted cell, keeping those
   // that meet it in range_cells_ (RangeBoundAll), or over range_cells_ alone (RangeBound, for
   // sub-ranges of the same locks: a cell that misses the locks' range contains none of them).
-  double RangeBoundAll(double lo, double hi) {
+  double RangeBoundAll(double lo, double hi) { return RangeBoundOver</*kAll=*/true>(lo, hi); }
+  double RangeBound(double lo, double hi) { return RangeBoundOver</*kAll=*/false>(lo, hi); }
+  template <bool kAll>
+  double RangeBoundOver(double lo, double hi) {
     ResetMaxima();
     double sum_o = 0.0, sum_p = 0.0;
     double* max_o = max_o_.data();
     double* max_p = max_p_.data();
     const Relaxed* rel = relaxed_.data();
     const Admission* adm = admitted_.data();
-    int* kept = range_cells_.data();
+    int* cells = range_cells_.data();
+    const int n = kAll ? static_cast<int>(admitted_.size()) : num_range_cells_;
     int count = 0;
-    const int n = static_cast<int>(admitted_.size());
-    for (int k = 0; k < n; ++k) {
+    for (int x = 0; x < n; ++x) {
+      const int k = kAll ? x : cells[x];
       const Relaxed& r = rel[k];
-      const bool meets = r.Overlaps(lo, hi) & (r.q_bound > 0.0);
+      // range_cells_ holds only cells with q_bound > 0.
+      const bool meets = kAll ? r.Overlaps(lo, hi) & (r.q_bound > 0.0) : r.Overlaps(lo, hi);
       const double qb = r.q_bound * static_cast<double>(meets);
       RaiseMax(max_o, adm[k].o, qb, sum_o);
       RaiseMax(max_p, adm[k].p, qb, sum_p);
-      kept[count] = k;
-      count += meets ? 1 : 0;
+      if constexpr (kAll) {
+        cells[count] = k;
+        count += meets ? 1 : 0;
+      }
     }
-    num_range_cells_ = count;
-    return std::min(sum_o, sum_p);
-  }
-  double RangeBound(double lo, double hi) {
-    ResetMaxima();
-    double sum_o = 0.0, sum_p = 0.0;
-    double* max_o = max_o_.data();
-    double* max_p = max_p_.data();
-    const Relaxed* rel = relaxed_.data();
-    const Admission* adm = admitted_.data();
-    const int* cells = range_cells_.data();
-    for (int x = 0; x < num_range_cells_; ++x) {
-      const int k = cells[x];
-      const double qb = rel[k].q_bound * static_cast<double>(rel[k].Overlaps(lo, hi));
-      RaiseMax(max_o, adm[k].o, qb, sum_o);
-      RaiseMax(max_p, adm[k].p, qb, sum_p);
-    }
+    if constexpr (kAll) num_range_cells_ = count;
     return std::min(sum_o, sum_p);
   }
 
