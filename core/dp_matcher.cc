@@ -241,6 +241,7 @@ class FastMatcher {
       rot_op_[k] = list[k].second;
     }
     window_head_.assign(list.size() + 1, -1);
+    window_fill_.resize(m_);
     std::vector<double> spread_o(m_), spread_p(n_);
     for (int o = 0; o < m_; ++o) spread_o[o] = MinSpreadRatio(test.segments[o].covariance);
     for (int p = 0; p < n_; ++p) spread_p[p] = MinSpreadRatio(ref.segments[p].covariance);
@@ -290,6 +291,7 @@ class FastMatcher {
     }
     mean0_.resize(m_);
     cov0_.resize(m_);
+    exact_of_.assign(m_, 0);
     frame_o_.resize(m_);
     normal0_.resize(m_);
     alpha0_.resize(m_);
@@ -434,8 +436,13 @@ class FastMatcher {
     for (int o = 0; o < m_; ++o) row_start[o + 1] += row_start[o];
     window_entries_.resize(win.first_entry + (end - begin));
     WindowEntry* entries = &window_entries_[win.first_entry];
-    std::vector<int> fill(row_start, row_start + m_);
-    std::vector<double> row_max(m_, 0.0), col_max(n_, 0.0);
+    const size_t max_o = window_row_max_.size(), max_p = window_col_max_.size();
+    window_row_max_.resize(max_o + m_, 0.0);
+    window_col_max_.resize(max_p + n_, 0.0);
+    double* row_max = &window_row_max_[max_o];
+    double* col_max = &window_col_max_[max_p];
+    int* fill = window_fill_.data();  // the next free entry of each row
+    std::copy(row_start, row_start + m_, fill);
     for (int k = begin; k < end; ++k) {
       const int op = rot_op_[k];
       const int o = op / n_, p = op % n_;
@@ -443,10 +450,8 @@ class FastMatcher {
       row_max[o] = std::max(row_max[o], pair_[op].q_bound);
       col_max[p] = std::max(col_max[p], pair_[op].q_bound);
     }
-    window_row_max_.insert(window_row_max_.end(), row_max.begin(), row_max.end());
-    window_col_max_.insert(window_col_max_.end(), col_max.begin(), col_max.end());
-    for (double v : row_max) win.sum_o += v;
-    for (double v : col_max) win.sum_p += v;
+    for (int o = 0; o < m_; ++o) win.sum_o += row_max[o];
+    for (int p = 0; p < n_; ++p) win.sum_p += col_max[p];
     window_head_[begin] = static_cast<int>(windows_.size());
     windows_.push_back(win);
     return static_cast<int>(windows_.size()) - 1;
@@ -621,8 +626,11 @@ class FastMatcher {
       const double raw = (E + sb * std::abs(B0 + B1 * s_a)) / (ka - kb);
       const double half = raw * (1.0 + 1e-9) + std::copysign(1e-9 * (1.0 + std::abs(s_a)), raw);
       const double h = half > 0.0 ? half : kInf;
-      double lo1 = s_a - h;
-      double hi1 = s_a + h;
+      // s_a is infinite when A1 = 0 (p parallel to l_j, e.g. p = j in linear mode); the
+      // interval is then the whole line, and must not turn NaN (that would also drop the hole).
+      const double s_c = std::abs(s_a) <= kMax ? s_a : 0.0;
+      double lo1 = s_c - h;
+      double hi1 = s_c + h;
       // (b): a hole of radius rho around s_b (none when B1 = 0: rho is then NaN or not > 0).
       const double s_b = -B0 * inv_b1_p_[p];
       double rho = (cb * std::abs(A0 + A1 * s_b) - E) / (ka + kb);
@@ -657,18 +665,23 @@ class FastMatcher {
   // rotation-invariant bound rules the start pair out. With `relaxed`, only cells whose relaxed
   // support overlaps [s_lo, s_hi] are modelled: the others have q = 0 at every shift in it.
   int BuildExactCells(int ad_a, bool relaxed, double s_lo, double s_hi) {
-    for (int o = 0; o < m_; ++o) {
-      const LineSegment& seg = test_.segments[o];
-      cov0_[o] = rot_ * seg.covariance * rot_.transpose();
-      normal0_[o] = rot_ * seg.v2;
-      if (!statistical_) alpha0_[o] = NormalizeAngle(std::atan2(normal0_[o].y(), normal0_[o].x()));
-    }
+    ++exact_stamp_;  // the test segments' turned covariances and normals are made on demand
     cells_.clear();
     cell_of_.assign(admitted_.size(), -1);
     int cell_a = -1;
     for (int k = 0; k < static_cast<int>(admitted_.size()); ++k) {
       if (relaxed && k != ad_a && !relaxed_[k].Overlaps(s_lo, s_hi)) continue;
       const Admission& ad = admitted_[k];
+      if (exact_of_[ad.o] != exact_stamp_) {
+        // Test segment o after the first lock, for ModelCell: once per start pair and segment.
+        const LineSegment& seg = test_.segments[ad.o];
+        cov0_[ad.o] = rot_ * seg.covariance * rot_.transpose();
+        normal0_[ad.o] = rot_ * seg.v2;
+        if (!statistical_) {
+          alpha0_[ad.o] = NormalizeAngle(std::atan2(normal0_[ad.o].y(), normal0_[ad.o].x()));
+        }
+        exact_of_[ad.o] = exact_stamp_;
+      }
       Cell& c = cells_.emplace_back(ad.o, ad.p, ad.ro, ad.rp);
       if (!ModelCell(c, dir_)) {
         cells_.pop_back();
@@ -1296,9 +1309,13 @@ class FastMatcher {
   std::vector<WindowEntry> window_entries_;
   std::vector<int> window_row_start_;
   std::vector<double> window_row_max_, window_col_max_;
+  std::vector<int> window_fill_;  // WindowOf's scratch, one per test segment
   std::vector<double> pair_rotation_;
   std::vector<Eigen::Vector2d> mean0_;
   std::vector<Eigen::Matrix2d> cov0_;
+  // cov0_, normal0_ and alpha0_ of segment o are current when exact_of_[o] == exact_stamp_.
+  std::vector<long> exact_of_;
+  long exact_stamp_ = 0;
   std::vector<ShiftFrameStats> frame_o_;
   std::vector<Eigen::Vector2d> normal0_;
   std::vector<double> alpha0_;
