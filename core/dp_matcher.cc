@@ -113,10 +113,6 @@ struct Relaxed {
     return ((lo1 <= hi) & (hi1 >= lo)) | ((lo2 <= hi) & (hi2 >= lo));
   }
   bool Dead() const { return !(lo1 <= hi1) & !(lo2 <= hi2); }
-  void Kill() {
-    lo1 = lo2 = kInf;
-    hi1 = hi2 = -kInf;
-  }
 };
 
 // The principal axes of one segment's covariance, computed once per call.
@@ -148,20 +144,19 @@ struct ShiftFrameStats {
   double sxx = 0.0, syy = 0.0, sxy = 0.0;
 };
 
-// `covariance` may be given in another frame than `mean`: `ex_cov` is ex in that frame.
+// A reference segment in the frame of (5.17) with x axis ex (the test segments are projected
+// by TransformTest, from their own frame).
 ShiftFrameStats InShiftFrame(const Eigen::Vector2d& mean, const Eigen::Matrix2d& covariance,
-                             int num_points, const Eigen::Vector2d& ex,
-                             const Eigen::Vector2d& ex_cov) {
+                             int num_points, const Eigen::Vector2d& ex) {
   const Eigen::Vector2d ey(-ex.y(), ex.x());
-  const Eigen::Vector2d ey_cov(-ex_cov.y(), ex_cov.x());
   const double w = std::max(num_points - 1, 0);
   ShiftFrameStats f;
   f.mx = ex.dot(mean);
   f.my = ey.dot(mean);
-  const Eigen::Vector2d cx = covariance * ex_cov;
-  f.sxx = w * ex_cov.dot(cx);
-  f.syy = w * ey_cov.dot(covariance * ey_cov);
-  f.sxy = w * ey_cov.dot(cx);
+  const Eigen::Vector2d cx = covariance * ex;
+  f.sxx = w * ex.dot(cx);
+  f.syy = w * ey.dot(covariance * ey);
+  f.sxy = w * ey.dot(cx);
   return f;
 }
 
@@ -561,7 +556,7 @@ class FastMatcher {
       for (int p = 0; p < n_; ++p) {
         const LineSegment& seg = ref_.segments[p];
         const size_t jp = static_cast<size_t>(j) * n_ + p;
-        frame_pj_[jp] = InShiftFrame(seg.mean, seg.covariance, seg.num_points, u, u);
+        frame_pj_[jp] = InShiftFrame(seg.mean, seg.covariance, seg.num_points, u);
         const Eigen::Vector2d& c = axes_p_[p].minor;
         a1_pj_[jp] = c.dot(u);
         b1_pj_[jp] = -c.y() * u.x() + c.x() * u.y();
