@@ -28,5 +28,6 @@ target_link_libraries(panoloc_core PUBLIC
 panoloc_set_warnings(panoloc_core)
 # The matcher's inner loops are short, fixed-shape loops over a few dozen cells: unrolling them
 # measurably helps (bench/matcher_bench, about 4%), and std::sqrt need not set errno there.
-# Neither changes a result.
-set_source_files_properties(dp_matcher.cc PROPERTIES COMPILE_OPTIONS "-funroll-loops;-fno-math-errno")
+# Clearing small per-segment tables with plain stores rather than calls to memset saves the
+# calls and their size-dependent branches. None of these changes a result.
+set_source_files_properties(dp_matcher.cc PROPERTIES COMPILE_OPTIONS "-funroll-loops;-fno-math-errno;-fno-tree-loop-distribute-patterns")

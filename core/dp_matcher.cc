@@ -162,7 +162,7 @@ ShiftFrameStats InShiftFrame(const Eigen::Vector2d& mean, const Eigen::Matrix2d&
 
 // (5.17) for test segment k after the first lock and reference segment l; min_sin is
 // sin(MatcherOptions::min_lock_angle_rad).
-SecondShift ShiftOfLock(const ShiftFrameStats& k, const ShiftFrameStats& l, double min_sin) {
+[[gnu::always_inline]] inline SecondShift ShiftOfLock(const ShiftFrameStats& k, const ShiftFrameStats& l, double min_sin) {
   return OptimalSecondShiftInFrameSin(k.mx - l.mx, k.my - l.my, k.sxx + l.sxx, k.syy + l.syy,
                                       k.sxy + l.sxy, min_sin);
 }
@@ -304,6 +304,12 @@ class FastMatcher {
     admit_stage_.resize(static_cast<size_t>(m_) * n_);
     range_cells_.resize(static_cast<size_t>(m_) * n_);
     items_.resize(static_cast<size_t>(2) * m_ * n_);
+    item_order_.resize(static_cast<size_t>(4) * m_ * n_);
+    base_o_.resize(m_);
+    base_p_.resize(n_);
+    row_add_.resize(static_cast<size_t>(m_) * n_);
+    col_add_.resize(static_cast<size_t>(m_) * n_);
+    bound_.resize(static_cast<size_t>(m_) * n_);
   }
 
   MatchResult Run() {
@@ -746,23 +752,37 @@ class FastMatcher {
   }
   void FinishLockBounds() {
     const int count = static_cast<int>(lock_s_.size());
-    const auto is_long = [count](const Item& it) { return 4 * (it.last - it.first) >= 3 * count; };
-    // Per segment, the largest weight of its long supports.
-    base_o_.assign(m_, 0.0);
-    base_p_.assign(n_, 0.0);
+    // The long supports, then the short ones, split without branches (which items are long is
+    // data-dependent).
+    int* long_items = item_order_.data();
+    int* short_items = item_order_.data() + num_items_;
+    int num_long = 0, num_short = 0;
     for (int t = 0; t < num_items_; ++t) {
       const Item& it = items_[t];
-      if (!is_long(it)) continue;
-      base_o_[it.o] = std::max(base_o_[it.o], it.w);
-      base_p_[it.p] = std::max(base_p_[it.p], it.w);
+      const bool is_long = 4 * (it.last - it.first) >= 3 * count;
+      long_items[num_long] = t;
+      short_items[num_short] = t;
+      num_long += is_long ? 1 : 0;
+      num_short += is_long ? 0 : 1;
+    }
+    // Per segment, the largest weight of its long supports.
+    double* base_o = base_o_.data();
+    double* base_p = base_p_.data();
+    for (int o = 0; o < m_; ++o) base_o[o] = 0.0;
+    for (int p = 0; p < n_; ++p) base_p[p] = 0.0;
+    for (int x = 0; x < num_long; ++x) {
+      const Item& it = items_[long_items[x]];
+      base_o[it.o] = std::max(base_o[it.o], it.w);
+      base_p[it.p] = std::max(base_p[it.p], it.w);
     }
     double sum_o = 0.0, sum_p = 0.0;
-    for (double b : base_o_) sum_o += b;
-    for (double b : base_p_) sum_p += b;
+    for (int o = 0; o < m_; ++o) sum_o += base_o[o];
+    for (int p = 0; p < n_; ++p) sum_p += base_p[p];
     // Per lock and segment, the largest excess of a short support over that base, kept in
     // (segment, lock) tables.
-    row_add_.assign(count, 0.0);
-    col_add_.assign(count, 0.0);
+    double* row_add = row_add_.data();
+    double* col_add = col_add_.data();
+    for (int x = 0; x < count; ++x) row_add[x] = col_add[x] = 0.0;
     const size_t table = static_cast<size_t>(std::max(m_, n_)) * count;
     if (excess_o_.size() < table) {
       excess_o_.assign(table, 0.0);
@@ -770,31 +790,29 @@ class FastMatcher {
     }
     // Branch-free maxima (a weight at or below the base adds nothing); the tables are zero
     // between calls.
-    for (int t = 0; t < num_items_; ++t) {
-      const Item& it = items_[t];
-      if (is_long(it)) continue;
-      const double wo = it.w - base_o_[it.o];
-      const double wp = it.w - base_p_[it.p];
+    for (int y = 0; y < num_short; ++y) {
+      const Item& it = items_[short_items[y]];
+      const double wo = it.w - base_o[it.o];
+      const double wp = it.w - base_p[it.p];
       double* eo = &excess_o_[static_cast<size_t>(it.o) * count];
       double* ep = &excess_p_[static_cast<size_t>(it.p) * count];
       for (int x = it.first; x < it.last; ++x) {
         const double no = std::max(eo[x], wo);
-        row_add_[x] += no - eo[x];
+        row_add[x] += no - eo[x];
         eo[x] = no;
         const double np = std::max(ep[x], wp);
-        col_add_[x] += np - ep[x];
+        col_add[x] += np - ep[x];
         ep[x] = np;
       }
     }
-    for (int t = 0; t < num_items_; ++t) {
-      const Item& it = items_[t];
-      if (is_long(it)) continue;
+    for (int y = 0; y < num_short; ++y) {
+      const Item& it = items_[short_items[y]];
       double* eo = &excess_o_[static_cast<size_t>(it.o) * count];
       double* ep = &excess_p_[static_cast<size_t>(it.p) * count];
       for (int x = it.first; x < it.last; ++x) eo[x] = ep[x] = 0.0;
     }
-    bound_.resize(count);
-    for (int x = 0; x < count; ++x) bound_[x] = std::min(sum_o + row_add_[x], sum_p + col_add_[x]);
+    double* bound = bound_.data();
+    for (int x = 0; x < count; ++x) bound[x] = std::min(sum_o + row_add[x], sum_p + col_add[x]);
   }
 
   // The smaller of the sums over test and over reference segments of the largest q_bound among
@@ -1341,6 +1359,7 @@ class FastMatcher {
     int o = 0, p = 0;
   };
   std::vector<Item> items_;  // the first num_items_ are current (a fixed-size buffer)
+  std::vector<int> item_order_;  // FinishLockBounds' long and short items
   int num_items_ = 0;
   std::vector<PendingLock> lock_stage_;  // the second locks before they are filtered
   std::vector<double> sort_keys_;        // SortLocksByShift's keys

@@ -44,7 +44,7 @@ SecondShift OptimalSecondShiftInFrame(double dx, double dy, double sxx, double s
 
 // The same with sin(min_lock_angle_rad) given, inline for the matcher's inner loop (the two are
 // one formula; OptimalSecondShiftInFrame calls this).
-inline SecondShift OptimalSecondShiftInFrameSin(double dx, double dy, double sxx, double syy,
+[[gnu::always_inline]] inline SecondShift OptimalSecondShiftInFrameSin(double dx, double dy, double sxx, double syy,
                                                 double sxy, double min_sin) {
   const double a = sxx - syy;   // A of (5.17)
   const double b = -2.0 * sxy;  // B of (5.17)
