@@ -1,12 +1,23 @@
 #include "core/dp_matcher.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <numbers>
 #include <thread>
 #include <utility>
 #include <vector>
+
+// The AVX2 kernels of the fast matcher (see RelaxAvx2), chosen at run time on x86-64.
+#if defined(__x86_64__) && defined(__GNUC__)
+#define PANOLOC_MATCHER_AVX2 1
+#else
+#define PANOLOC_MATCHER_AVX2 0
+#endif
+#if PANOLOC_MATCHER_AVX2
+#include <immintrin.h>
+#endif
 
 #include "absl/base/internal/raw_logging.h"
 #include "absl/strings/str_format.h"
@@ -184,6 +195,16 @@ struct Active {
 constexpr int kPredNone = -1;
 constexpr int kPredA = -2;
 constexpr int kPredB = -3;
+
+#if PANOLOC_MATCHER_AVX2
+[[gnu::target("avx2")]] inline __m256d AbsAvx2(__m256d x) {
+  return _mm256_andnot_pd(_mm256_set1_pd(-0.0), x);
+}
+// a[i0], ..., a[i3] in lanes 0 to 3.
+[[gnu::target("avx2")]] inline __m256d Lanes(const double* a, int i0, int i1, int i2, int i3) {
+  return _mm256_set_pd(a[i3], a[i2], a[i1], a[i0]);
+}
+#endif
 
 class FastMatcher {
  public:
@@ -599,8 +620,17 @@ class FastMatcher {
   void RelaxAll() {
     const size_t count = admitted_.size();
     relaxed_.resize(count);
+    size_t done = 0;
+#if PANOLOC_MATCHER_AVX2
+    if (use_avx2_) done = RelaxAvx2(count);
+#endif
+    RelaxRange(done, count);
+  }
+
+  // RelaxAll's scalar loop over the cells [begin, end).
+  void RelaxRange(size_t begin, size_t end) {
     constexpr double kMax = std::numeric_limits<double>::max();
-    for (size_t k = 0; k < count; ++k) {
+    for (size_t k = begin; k < end; ++k) {
       const int o = admitted_[k].o, p = admitted_[k].p;
       const PairConstants& pc = pair_[static_cast<size_t>(o) * n_ + p];
       const double E = pc.e_max;
@@ -660,6 +690,121 @@ class FastMatcher {
       r.hi2 = model > 0.0 ? hi2 : -kInf;
     }
   }
+
+#if PANOLOC_MATCHER_AVX2
+  // RelaxRange on four cells at a time with AVX2, for the first count - count % 4 cells; returns
+  // how many it did. The same operations in the same order on each lane (no contraction into
+  // FMA, no reassociation), so every end point is bitwise the one RelaxRange computes, and the
+  // matcher's results do not depend on which of the two runs.
+  [[gnu::target("avx2")]] size_t RelaxAvx2(size_t count) {
+    const size_t full = count - count % 4;
+    const __m256d sign = _mm256_set1_pd(-0.0);
+    const __m256d zero = _mm256_setzero_pd();
+    const __m256d one = _mm256_set1_pd(1.0);
+    const __m256d eps = _mm256_set1_pd(1e-9);
+    const __m256d axis_eps = _mm256_set1_pd(1e-6);
+    const __m256d widen = _mm256_set1_pd(1.0 + 1e-9);
+    const __m256d inf = _mm256_set1_pd(kInf);
+    const __m256d minus_inf = _mm256_set1_pd(-kInf);
+    const __m256d max_finite = _mm256_set1_pd(std::numeric_limits<double>::max());
+    const __m256d cone = _mm256_set1_pd(0.7);
+    const Admission* adm = admitted_.data();
+    const PairConstants* pairs = pair_.data();
+    const Eigen::Vector2d* raxis = raxis_o_.data();
+    const Eigen::Vector2d* mean = mean0_.data();
+    const double* cpx = minor_px_.data();
+    const double* cpy = minor_py_.data();
+    const double* cm = cm_p_.data();
+    const double* tm = tm_p_.data();
+    Relaxed* out = relaxed_.data();
+    for (size_t k = 0; k < full; k += 4) {
+      const int o0 = adm[k].o, o1 = adm[k + 1].o, o2 = adm[k + 2].o, o3 = adm[k + 3].o;
+      const int p0 = adm[k].p, p1 = adm[k + 1].p, p2 = adm[k + 2].p, p3 = adm[k + 3].p;
+      const PairConstants& c0 = pairs[static_cast<size_t>(o0) * n_ + p0];
+      const PairConstants& c1 = pairs[static_cast<size_t>(o1) * n_ + p1];
+      const PairConstants& c2 = pairs[static_cast<size_t>(o2) * n_ + p2];
+      const PairConstants& c3 = pairs[static_cast<size_t>(o3) * n_ + p3];
+      const __m256d E = _mm256_set_pd(c3.e_max, c2.e_max, c1.e_max, c0.e_max);
+      const __m256d cx = Lanes(cpx, p0, p1, p2, p3), cy = Lanes(cpy, p0, p1, p2, p3);
+      const __m256d wx = _mm256_set_pd(raxis[o3].x(), raxis[o2].x(), raxis[o1].x(), raxis[o0].x());
+      const __m256d wy = _mm256_set_pd(raxis[o3].y(), raxis[o2].y(), raxis[o1].y(), raxis[o0].y());
+      const __m256d mx = _mm256_set_pd(mean[o3].x(), mean[o2].x(), mean[o1].x(), mean[o0].x());
+      const __m256d my = _mm256_set_pd(mean[o3].y(), mean[o2].y(), mean[o1].y(), mean[o0].y());
+      const __m256d cb_raw = AbsAvx2(_mm256_add_pd(_mm256_mul_pd(wx, cx), _mm256_mul_pd(wy, cy)));
+      const __m256d cb = _mm256_sub_pd(cb_raw, axis_eps);
+      const __m256d sb =
+          _mm256_add_pd(AbsAvx2(_mm256_sub_pd(_mm256_mul_pd(wx, cy), _mm256_mul_pd(wy, cx))), axis_eps);
+      const __m256d A0 = _mm256_sub_pd(
+          _mm256_add_pd(_mm256_mul_pd(cx, mx), _mm256_mul_pd(cy, my)), Lanes(cm, p0, p1, p2, p3));
+      const __m256d B0 = _mm256_sub_pd(
+          _mm256_add_pd(_mm256_mul_pd(_mm256_xor_pd(cy, sign), mx), _mm256_mul_pd(cx, my)),
+          Lanes(tm, p0, p1, p2, p3));
+      const __m256d A1 = Lanes(a1_p_, p0, p1, p2, p3);
+      const __m256d B1 = Lanes(b1_p_, p0, p1, p2, p3);
+      const __m256d ka = _mm256_mul_pd(cb, AbsAvx2(A1));
+      const __m256d kb = _mm256_mul_pd(sb, AbsAvx2(B1));
+      // (a)
+      const __m256d s_a = _mm256_mul_pd(_mm256_xor_pd(A0, sign), Lanes(inv_a1_p_, p0, p1, p2, p3));
+      const __m256d raw = _mm256_div_pd(
+          _mm256_add_pd(E, _mm256_mul_pd(sb, AbsAvx2(_mm256_add_pd(B0, _mm256_mul_pd(B1, s_a))))),
+          _mm256_sub_pd(ka, kb));
+      const __m256d abs_sa = AbsAvx2(s_a);
+      const __m256d pad = _mm256_mul_pd(eps, _mm256_add_pd(one, abs_sa));
+      const __m256d half = _mm256_add_pd(
+          _mm256_mul_pd(raw, widen), _mm256_or_pd(AbsAvx2(pad), _mm256_and_pd(sign, raw)));
+      const __m256d h = _mm256_blendv_pd(inf, half, _mm256_cmp_pd(half, zero, _CMP_GT_OQ));
+      const __m256d s_c =
+          _mm256_blendv_pd(zero, s_a, _mm256_cmp_pd(abs_sa, max_finite, _CMP_LE_OQ));
+      const __m256d lo1 = _mm256_sub_pd(s_c, h);
+      __m256d hi1 = _mm256_add_pd(s_c, h);
+      // (b)
+      const __m256d s_b = _mm256_mul_pd(_mm256_xor_pd(B0, sign), Lanes(inv_b1_p_, p0, p1, p2, p3));
+      __m256d rho = _mm256_div_pd(
+          _mm256_sub_pd(_mm256_mul_pd(cb, AbsAvx2(_mm256_add_pd(A0, _mm256_mul_pd(A1, s_b)))), E),
+          _mm256_add_pd(ka, kb));
+      rho = _mm256_sub_pd(
+          rho, _mm256_mul_pd(eps, _mm256_add_pd(_mm256_add_pd(one, AbsAvx2(s_b)), AbsAvx2(rho))));
+      const __m256d rho_b =
+          _mm256_blendv_pd(_mm256_set1_pd(-1.0), rho, _mm256_cmp_pd(B1, zero, _CMP_NEQ_UQ));
+      const __m256d hole = _mm256_cmp_pd(rho_b, zero, _CMP_GT_OQ);
+      const __m256d hi = hi1;
+      hi1 = _mm256_blendv_pd(hi1, _mm256_min_pd(_mm256_sub_pd(s_b, rho), hi), hole);
+      const __m256d lo2 =
+          _mm256_blendv_pd(inf, _mm256_max_pd(_mm256_add_pd(s_b, rho), lo1), hole);
+      const __m256d hi2 = _mm256_blendv_pd(minus_inf, hi, hole);
+      // Where the model applies (see RelaxRange).
+      __m256d ok = _mm256_cmp_pd(_mm256_set_pd(c3.model, c2.model, c1.model, c0.model), zero,
+                                 _CMP_GT_OQ);
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(cb_raw, cone, _CMP_GE_OQ));
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(AbsAvx2(A0), max_finite, _CMP_LE_OQ));
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(AbsAvx2(B0), max_finite, _CMP_LE_OQ));
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(lo1, lo1, _CMP_EQ_OQ));
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(hi1, hi1, _CMP_EQ_OQ));
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(lo2, lo2, _CMP_EQ_OQ));
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(hi2, hi2, _CMP_EQ_OQ));
+      const __m256d r_lo1 = _mm256_blendv_pd(
+          _mm256_set_pd(c3.fallback_lo, c2.fallback_lo, c1.fallback_lo, c0.fallback_lo), lo1, ok);
+      const __m256d r_hi1 = _mm256_blendv_pd(
+          _mm256_set_pd(c3.fallback_hi, c2.fallback_hi, c1.fallback_hi, c0.fallback_hi), hi1, ok);
+      const __m256d r_lo2 = _mm256_blendv_pd(inf, lo2, ok);
+      const __m256d r_hi2 = _mm256_blendv_pd(minus_inf, hi2, ok);
+      // Transposed to the cells' (lo1, hi1, lo2, hi2) records.
+      const __m256d t0 = _mm256_unpacklo_pd(r_lo1, r_hi1);  // lanes 0 and 2
+      const __m256d t1 = _mm256_unpackhi_pd(r_lo1, r_hi1);  // lanes 1 and 3
+      const __m256d t2 = _mm256_unpacklo_pd(r_lo2, r_hi2);
+      const __m256d t3 = _mm256_unpackhi_pd(r_lo2, r_hi2);
+      _mm256_storeu_pd(&out[k].lo1, _mm256_permute2f128_pd(t0, t2, 0x20));
+      _mm256_storeu_pd(&out[k + 1].lo1, _mm256_permute2f128_pd(t1, t3, 0x20));
+      _mm256_storeu_pd(&out[k + 2].lo1, _mm256_permute2f128_pd(t0, t2, 0x31));
+      _mm256_storeu_pd(&out[k + 3].lo1, _mm256_permute2f128_pd(t1, t3, 0x31));
+      out[k].q_bound = c0.q_bound;
+      out[k + 1].q_bound = c1.q_bound;
+      out[k + 2].q_bound = c2.q_bound;
+      out[k + 3].q_bound = c3.q_bound;
+    }
+    return full;
+  }
+#endif
 
   // Models the admitted cells exactly into cells_ (in admitted_ order, i.e. DP order) and
   // returns the index of the cell (i, j), or -1 when it has q = 0 everywhere or the exact
@@ -1395,10 +1540,28 @@ class FastMatcher {
   std::vector<double> lock_max_o_, lock_max_p_;
   double best_q_ = 0.0;
   MatchStats stats_;
+  const bool use_avx2_ = matcher_internal::Avx2KernelsInUse();
 };
 
 
 }  // namespace
+
+namespace matcher_internal {
+namespace {
+std::atomic<bool> avx2_kernels_enabled{true};
+}  // namespace
+
+void SetAvx2KernelsEnabled(bool enabled) { avx2_kernels_enabled.store(enabled); }
+
+bool Avx2KernelsInUse() {
+#if PANOLOC_MATCHER_AVX2
+  static const bool supported = __builtin_cpu_supports("avx2");
+  return supported && avx2_kernels_enabled.load(std::memory_order_relaxed);
+#else
+  return false;
+#endif
+}
+}  // namespace matcher_internal
 
 absl::Status Validate(const MatcherOptions& options) {
   if (absl::Status s = Validate(options.similarity); !s.ok()) return s;

@@ -20,6 +20,11 @@
 
 namespace panoloc::core::matcher_internal {
 
+// The fast matcher's AVX2 kernels: used where the CPU has AVX2 unless switched off (for tests,
+// which run the scalar kernels too). Both give bitwise the same results.
+void SetAvx2KernelsEnabled(bool enabled);
+bool Avx2KernelsInUse();
+
 // NormalizeAngle(alpha_p - alpha_o): the rotation that makes o parallel to p.
 inline double PairRotation(const LineSegment& o, const LineSegment& p) {
   return NormalizeAngle(p.alpha_rad - o.alpha_rad);
