@@ -204,6 +204,13 @@ constexpr int kPredB = -3;
 [[gnu::target("avx2")]] inline __m256d Lanes(const double* a, int i0, int i1, int i2, int i3) {
   return _mm256_set_pd(a[i3], a[i2], a[i1], a[i0]);
 }
+// Relaxed::Contains on four shifts and four supports.
+[[gnu::target("avx2")]] inline __m256d InSupportAvx2(__m256d s, __m256d lo1, __m256d hi1,
+                                                    __m256d lo2, __m256d hi2) {
+  return _mm256_or_pd(
+      _mm256_and_pd(_mm256_cmp_pd(s, lo1, _CMP_GE_OQ), _mm256_cmp_pd(s, hi1, _CMP_LE_OQ)),
+      _mm256_and_pd(_mm256_cmp_pd(s, lo2, _CMP_GE_OQ), _mm256_cmp_pd(s, hi2, _CMP_LE_OQ)));
+}
 #endif
 
 class FastMatcher {
@@ -806,6 +813,94 @@ class FastMatcher {
   }
 #endif
 
+#if PANOLOC_MATCHER_AVX2
+  // ProcessStartPair's second-lock loop for the cells [0, count), count a multiple of 4, in
+  // cyclic mode (no order test), four cells at a time: (5.17) as OptimalSecondShiftInFrameSin
+  // computes it, bitwise, and the same validity tests. Writes the stage and returns its size.
+  [[gnu::target("avx2")]] int SecondLocksAvx2(int count, int ad_a, bool check_a) {
+    const Admission* adm = admitted_.data();
+    const Relaxed* rel = relaxed_.data();
+    const ShiftFrameStats* fo = frame_o_.data();
+    const ShiftFrameStats* fp = frame_p_;
+    PendingLock* stage = lock_stage_.data();
+    const __m256d zero = _mm256_setzero_pd();
+    const __m256d sign = _mm256_set1_pd(-0.0);
+    const __m256d two = _mm256_set1_pd(2.0);
+    const __m256d min_sin = _mm256_set1_pd(min_sin_);
+    const __m256d max_finite = _mm256_set1_pd(std::numeric_limits<double>::max());
+    const Relaxed& ra = rel[ad_a];
+    const __m256d a_lo1 = _mm256_set1_pd(ra.lo1), a_hi1 = _mm256_set1_pd(ra.hi1);
+    const __m256d a_lo2 = _mm256_set1_pd(ra.lo2), a_hi2 = _mm256_set1_pd(ra.hi2);
+    int num_locks = 0;
+    alignas(32) double s_lanes[4];
+    for (int b = 0; b < count; b += 4) {
+      const ShiftFrameStats& k0 = fo[adm[b].o];
+      const ShiftFrameStats& k1 = fo[adm[b + 1].o];
+      const ShiftFrameStats& k2 = fo[adm[b + 2].o];
+      const ShiftFrameStats& k3 = fo[adm[b + 3].o];
+      const ShiftFrameStats& l0 = fp[adm[b].p];
+      const ShiftFrameStats& l1 = fp[adm[b + 1].p];
+      const ShiftFrameStats& l2 = fp[adm[b + 2].p];
+      const ShiftFrameStats& l3 = fp[adm[b + 3].p];
+#define PANOLOC_LANES(field) _mm256_set_pd(k3.field, k2.field, k1.field, k0.field), \
+                             _mm256_set_pd(l3.field, l2.field, l1.field, l0.field)
+      const __m256d dx = _mm256_sub_pd(PANOLOC_LANES(mx));
+      const __m256d dy = _mm256_sub_pd(PANOLOC_LANES(my));
+      const __m256d sxx = _mm256_add_pd(PANOLOC_LANES(sxx));
+      const __m256d syy = _mm256_add_pd(PANOLOC_LANES(syy));
+      const __m256d sxy = _mm256_add_pd(PANOLOC_LANES(sxy));
+#undef PANOLOC_LANES
+      const __m256d a = _mm256_sub_pd(sxx, syy);
+      const __m256d bb = _mm256_mul_pd(_mm256_set1_pd(-2.0), sxy);
+      const __m256d r = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(a, a), _mm256_mul_pd(bb, bb)));
+      const __m256d a_pos = _mm256_cmp_pd(a, zero, _CMP_GE_OQ);
+      const __m256d r_plus_a = _mm256_add_pd(r, a);
+      const __m256d r_minus_a = _mm256_sub_pd(r, a);
+      const __m256d minus_b = _mm256_xor_pd(bb, sign);
+      const __m256d num = _mm256_blendv_pd(minus_b, r_plus_a, a_pos);
+      const __m256d den = _mm256_blendv_pd(r_minus_a, minus_b, a_pos);
+      const __m256d m2 = _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(two, r), min_sin), min_sin);
+      const __m256d lhs = _mm256_blendv_pd(r_minus_a, _mm256_mul_pd(bb, bb), a_pos);
+      const __m256d rhs = _mm256_blendv_pd(m2, _mm256_mul_pd(m2, r_plus_a), a_pos);
+      const __m256d well = _mm256_and_pd(_mm256_cmp_pd(lhs, rhs, _CMP_GE_OQ),
+                                         _mm256_cmp_pd(lhs, zero, _CMP_GT_OQ));
+      const __m256d cot = _mm256_div_pd(num, den);
+      const __m256d xi_main =
+          _mm256_blendv_pd(dx, _mm256_sub_pd(dx, _mm256_mul_pd(dy, cot)), well);
+      // The isotropic case (r = 0) and a non-finite result both fall back to d_x, or 0.
+      const __m256d dx_or_0 =
+          _mm256_blendv_pd(zero, dx, _mm256_cmp_pd(AbsAvx2(dx), max_finite, _CMP_LE_OQ));
+      const __m256d good = _mm256_and_pd(_mm256_cmp_pd(r, zero, _CMP_GT_OQ),
+                                         _mm256_cmp_pd(AbsAvx2(xi_main), max_finite, _CMP_LE_OQ));
+      const __m256d xi = _mm256_blendv_pd(dx_or_0, xi_main, good);
+      const __m256d s_vec = _mm256_xor_pd(xi, sign);  // s = -xi
+      // The cells' own supports, transposed from their records.
+      const __m256d r0 = _mm256_loadu_pd(&rel[b].lo1);
+      const __m256d r1 = _mm256_loadu_pd(&rel[b + 1].lo1);
+      const __m256d r2 = _mm256_loadu_pd(&rel[b + 2].lo1);
+      const __m256d r3 = _mm256_loadu_pd(&rel[b + 3].lo1);
+      const __m256d u0 = _mm256_permute2f128_pd(r0, r2, 0x20);  // lo1 hi1 of 0, 2
+      const __m256d u1 = _mm256_permute2f128_pd(r1, r3, 0x20);  // lo1 hi1 of 1, 3
+      const __m256d u2 = _mm256_permute2f128_pd(r0, r2, 0x31);  // lo2 hi2 of 0, 2
+      const __m256d u3 = _mm256_permute2f128_pd(r1, r3, 0x31);
+      const __m256d lo1 = _mm256_unpacklo_pd(u0, u1), hi1 = _mm256_unpackhi_pd(u0, u1);
+      const __m256d lo2 = _mm256_unpacklo_pd(u2, u3), hi2 = _mm256_unpackhi_pd(u2, u3);
+      __m256d valid = InSupportAvx2(s_vec, lo1, hi1, lo2, hi2);
+      if (check_a) valid = _mm256_and_pd(valid, InSupportAvx2(s_vec, a_lo1, a_hi1, a_lo2, a_hi2));
+      int mask = _mm256_movemask_pd(valid);
+      // (i, j) itself is no second lock.
+      const int own = ad_a - b;
+      mask &= (own >= 0) & (own < 4) ? ~(1 << own) : ~0;
+      _mm256_store_pd(s_lanes, s_vec);
+      for (int lane = 0; lane < 4; ++lane) {
+        stage[num_locks] = {b + lane, s_lanes[lane]};
+        num_locks += (mask >> lane) & 1;
+      }
+    }
+    return num_locks;
+  }
+#endif
+
   // Models the admitted cells exactly into cells_ (in admitted_ order, i.e. DP order) and
   // returns the index of the cell (i, j), or -1 when it has q = 0 everywhere or the exact
   // rotation-invariant bound rules the start pair out. With `relaxed`, only cells whose relaxed
@@ -1151,7 +1246,14 @@ class FastMatcher {
     const ShiftFrameStats* frame_p = frame_p_;
     PendingLock* stage = lock_stage_.data();
     int num_locks = 0;
-    for (int b = 0; b < count; ++b) {
+    int first_b = 0;
+#if PANOLOC_MATCHER_AVX2
+    if (use_avx2_ && !check_order) {
+      first_b = count - count % 4;
+      num_locks = SecondLocksAvx2(first_b, ad_a, check_a);
+    }
+#endif
+    for (int b = first_b; b < count; ++b) {
       const Admission& ab = adm[b];
       const SecondShift shift = ShiftOfLock(frame_o[ab.o], frame_p[ab.p], min_sin_);  // (5.17)
       const double s = -shift.xi_m;

@@ -14,6 +14,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/line_segment.h"
+#include "core/matcher_internal.h"
 #include "core/pose2.h"
 #include "core/reference_matcher.h"
 #include "core/relative_localization.h"
@@ -243,6 +244,61 @@ TEST(DpMatcherTest, FastMatcherEqualsExhaustiveOnRectilinearWorldsWithCollinearP
     with_hypotheses += fast.empty() ? 0 : 1;
   }
   EXPECT_GT(with_hypotheses, 80);
+}
+
+// The fast matcher's AVX2 kernels and its scalar ones compute the same operations in the same
+// order, so with either the result is bitwise the same, and so is the work done (the stats
+// count what the relaxed supports let through). The scalar kernels are also checked against the
+// exhaustive matcher, since on a machine with AVX2 every other test runs the AVX2 ones.
+class ScalarKernels {
+ public:
+  ScalarKernels() { matcher_internal::SetAvx2KernelsEnabled(false); }
+  ~ScalarKernels() { matcher_internal::SetAvx2KernelsEnabled(true); }
+};
+
+void ExpectBitwiseSame(const MatchResult& a, const MatchResult& b, const std::string& context) {
+  ASSERT_EQ(a.hypotheses.size(), b.hypotheses.size()) << context;
+  for (size_t h = 0; h < a.hypotheses.size(); ++h) {
+    const MatchHypothesis& x = a.hypotheses[h];
+    const MatchHypothesis& y = b.hypotheses[h];
+    EXPECT_EQ(x.q, y.q) << context << " hypothesis " << h;
+    EXPECT_EQ(PairsString(x.pairs), PairsString(y.pairs)) << context << " hypothesis " << h;
+    EXPECT_EQ(x.T_lock.x(), y.T_lock.x()) << context << " hypothesis " << h;
+    EXPECT_EQ(x.T_lock.y(), y.T_lock.y()) << context << " hypothesis " << h;
+    EXPECT_EQ(x.T_lock.phi(), y.T_lock.phi()) << context << " hypothesis " << h;
+  }
+  EXPECT_EQ(a.ambiguous, b.ambiguous) << context;
+  EXPECT_EQ(a.stats.start_pairs, b.stats.start_pairs) << context;
+  EXPECT_EQ(a.stats.modelled_start_pairs, b.stats.modelled_start_pairs) << context;
+  EXPECT_EQ(a.stats.locks, b.stats.locks) << context;
+  EXPECT_EQ(a.stats.gathered_locks, b.stats.gathered_locks) << context;
+  EXPECT_EQ(a.stats.dp_runs, b.stats.dp_runs) << context;
+}
+
+TEST(DpMatcherTest, ScalarAndAvx2KernelsGiveBitwiseTheSameResultAndWork) {
+  if (!matcher_internal::Avx2KernelsInUse()) GTEST_SKIP() << "this CPU has no AVX2";
+  for (uint64_t seed = 5001; seed <= 5200; ++seed) {
+    const RandomCase c = MakeRandomCase(seed, 12);
+    MatcherOptions options;
+    if (seed % 4 == 0) options.angle_gate_rad = 60.0 * kDeg;
+    if (seed % 7 == 0) options.similarity.r_th = 0.9;
+    const MatchResult avx2 = MatchScans(c.test, c.ref, options);
+    ASSERT_TRUE(matcher_internal::Avx2KernelsInUse());
+    const ScalarKernels scalar;
+    ASSERT_FALSE(matcher_internal::Avx2KernelsInUse());
+    ExpectBitwiseSame(MatchScans(c.test, c.ref, options), avx2, absl::StrCat("seed ", seed));
+  }
+}
+
+TEST(DpMatcherTest, FastMatcherWithScalarKernelsEqualsExhaustive) {
+  const ScalarKernels scalar;
+  for (uint64_t seed = 6001; seed <= 6100; ++seed) {
+    const RandomCase c = MakeRandomCase(seed, 9);
+    MatcherOptions options;
+    if (seed % 3 == 0) options.angle_gate_rad = 30.0 * kDeg;
+    ExpectSameResult(MatchScans(c.test, c.ref, options),
+                     MatchScansExhaustive(c.test, c.ref, options), absl::StrCat("seed ", seed));
+  }
 }
 
 // A wide angle gate admits pairs whose axes differ by tens of degrees after the first lock (up
