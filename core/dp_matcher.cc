@@ -524,8 +524,16 @@ class FastMatcher {
     const int total = row_start[m_];
     for (int pass = 0; pass < 2; ++pass) {
       const int e0 = pass == 0 ? split : 0;
-      const int e1 = pass == 0 ? total : split;
-      for (int e = e0; e < e1; ++e) {
+      int e1 = pass == 0 ? total : split;
+      int e = e0;
+#if PANOLOC_MATCHER_AVX2
+      if (use_avx2_) {
+        const int run = (e1 - e0) - (e1 - e0) % 4;
+        count = AdmitAvx2(entries + e0, run, i, j, phi, gate, stage, count, &ad_a);
+        e += run;
+      }
+#endif
+      for (; e < e1; ++e) {
         const WindowEntry& en = entries[e];
         const int o = en.o, p = en.p;
         int ro = o, rp = p;
@@ -546,6 +554,58 @@ class FastMatcher {
     admitted_.assign(stage, stage + count);
     return ad_a;
   }
+
+#if PANOLOC_MATCHER_AVX2
+  // Admit's loop over `num` entries (a multiple of 4), four at a time: the same tests as
+  // matcher_internal::Admitted and the cyclic re-sorting, appended to `stage` from `count` on.
+  // Returns the new count and sets *ad_a where (i, j) is written.
+  [[gnu::target("avx2")]] int AdmitAvx2(const WindowEntry* entries, int num, int i, int j,
+                                        double phi, double gate, Admission* stage, int count,
+                                        int* ad_a) const {
+    const __m256d phi_v = _mm256_set1_pd(phi);
+    const __m256d gate_v = _mm256_set1_pd(gate);
+    const __m256d pi = _mm256_set1_pd(kPi);
+    const __m256d minus_pi = _mm256_set1_pd(-kPi);
+    const __m256d two_pi = _mm256_set1_pd(2.0 * kPi);
+    const __m128i zero = _mm_setzero_si128();
+    const __m128i i_v = _mm_set1_epi32(cyclic_ ? i : 0), j_v = _mm_set1_epi32(cyclic_ ? j : 0);
+    const __m128i m_v = _mm_set1_epi32(m_), n_v = _mm_set1_epi32(n_);
+    int a = *ad_a;
+    for (int e = 0; e < num; e += 4) {
+      const WindowEntry* en = entries + e;
+      // Admitted: one conditional wrap each way, in the same order.
+      __m256d d = _mm256_sub_pd(
+          _mm256_set_pd(en[3].rotation, en[2].rotation, en[1].rotation, en[0].rotation), phi_v);
+      d = _mm256_blendv_pd(d, _mm256_sub_pd(d, two_pi), _mm256_cmp_pd(d, pi, _CMP_GE_OQ));
+      d = _mm256_blendv_pd(d, _mm256_add_pd(d, two_pi), _mm256_cmp_pd(d, minus_pi, _CMP_LT_OQ));
+      int keep = _mm256_movemask_pd(_mm256_cmp_pd(AbsAvx2(d), gate_v, _CMP_LE_OQ));
+      const __m128i o = _mm_set_epi32(en[3].o, en[2].o, en[1].o, en[0].o);
+      const __m128i p = _mm_set_epi32(en[3].p, en[2].p, en[1].p, en[0].p);
+      __m128i ro = _mm_sub_epi32(o, i_v);
+      __m128i rp = _mm_sub_epi32(p, j_v);
+      if (cyclic_) {
+        ro = _mm_add_epi32(ro, _mm_and_si128(_mm_cmplt_epi32(ro, zero), m_v));
+        rp = _mm_add_epi32(rp, _mm_and_si128(_mm_cmplt_epi32(rp, zero), n_v));
+        const __m128i same = _mm_cmpeq_epi32(_mm_cmpeq_epi32(ro, zero), _mm_cmpeq_epi32(rp, zero));
+        keep &= _mm_movemask_ps(_mm_castsi128_ps(same));
+      }
+      // Transposed to (o, p, ro, rp) records.
+      const __m128i t0 = _mm_unpacklo_epi32(o, p);    // o0 p0 o1 p1
+      const __m128i t1 = _mm_unpackhi_epi32(o, p);    // o2 p2 o3 p3
+      const __m128i t2 = _mm_unpacklo_epi32(ro, rp);  // ro0 rp0 ro1 rp1
+      const __m128i t3 = _mm_unpackhi_epi32(ro, rp);
+      const __m128i rec[4] = {_mm_unpacklo_epi64(t0, t2), _mm_unpackhi_epi64(t0, t2),
+                              _mm_unpacklo_epi64(t1, t3), _mm_unpackhi_epi64(t1, t3)};
+      for (int lane = 0; lane < 4; ++lane) {
+        a = (en[lane].o == i) & (en[lane].p == j) ? count : a;
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(&stage[count]), rec[lane]);
+        count += (keep >> lane) & 1;
+      }
+    }
+    *ad_a = a;
+    return count;
+  }
+#endif
 
   // The test segments after the first lock, as TransformSegment moves them, and the per-segment
   // quantities of the shift frame (5.17) and of RelaxAll.
