@@ -28,6 +28,12 @@ target_link_libraries(panoloc_core PUBLIC
 panoloc_set_warnings(panoloc_core)
 # The matcher's inner loops are short, fixed-shape loops over a few dozen cells: unrolling them
 # measurably helps (bench/matcher_bench, about 4%), and std::sqrt need not set errno there.
-# Clearing small per-segment tables with plain stores rather than calls to memset saves the
-# calls and their size-dependent branches. None of these changes a result.
-set_source_files_properties(dp_matcher.cc PROPERTIES COMPILE_OPTIONS "-funroll-loops;-fno-math-errno;-fno-tree-loop-distribute-patterns")
+# Clearing small per-segment tables with plain stores rather than calls to memset (GCC turns
+# such loops into memset otherwise) saves the calls and their size-dependent branches. None of
+# these changes a result. The AVX2 kernels in dp_matcher.cc need no flag: they are compiled for
+# AVX2 per function and chosen at run time.
+set(panoloc_matcher_options -funroll-loops -fno-math-errno)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  list(APPEND panoloc_matcher_options -fno-tree-loop-distribute-patterns)
+endif()
+set_source_files_properties(dp_matcher.cc PROPERTIES COMPILE_OPTIONS "${panoloc_matcher_options}")

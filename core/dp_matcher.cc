@@ -338,6 +338,7 @@ class FastMatcher {
     row_add_.resize(static_cast<size_t>(m_) * n_);
     col_add_.resize(static_cast<size_t>(m_) * n_);
     bound_.resize(static_cast<size_t>(m_) * n_);
+    lock_s_padded_.resize(static_cast<size_t>(m_) * n_ + 4);
   }
 
   MatchResult Run() {
@@ -874,10 +875,11 @@ class FastMatcher {
 #endif
 
 #if PANOLOC_MATCHER_AVX2
-  // ProcessStartPair's second-lock loop for the cells [0, count), count a multiple of 4, in
-  // cyclic mode (no order test), four cells at a time: (5.17) as OptimalSecondShiftInFrameSin
-  // computes it, bitwise, and the same validity tests. Writes the stage and returns its size.
-  [[gnu::target("avx2")]] int SecondLocksAvx2(int count, int ad_a, bool check_a) {
+  // ProcessStartPair's second-lock loop for the cells [0, count), count a multiple of 4, four
+  // cells at a time: (5.17) as OptimalSecondShiftInFrameSin computes it, bitwise, and the same
+  // validity tests. Writes the stage and returns its size.
+  [[gnu::target("avx2")]] int SecondLocksAvx2(int count, int i, int j, int ad_a, bool check_a,
+                                              bool check_order) {
     const Admission* adm = admitted_.data();
     const Relaxed* rel = relaxed_.data();
     const ShiftFrameStats* fo = frame_o_.data();
@@ -948,6 +950,15 @@ class FastMatcher {
       __m256d valid = InSupportAvx2(s_vec, lo1, hi1, lo2, hi2);
       if (check_a) valid = _mm256_and_pd(valid, InSupportAvx2(s_vec, a_lo1, a_hi1, a_lo2, a_hi2));
       int mask = _mm256_movemask_pd(valid);
+      if (check_order) {
+        // matcher_internal::LockOrderValid in linear mode.
+        const __m128i k = _mm_set_epi32(adm[b + 3].o, adm[b + 2].o, adm[b + 1].o, adm[b].o);
+        const __m128i l = _mm_set_epi32(adm[b + 3].p, adm[b + 2].p, adm[b + 1].p, adm[b].p);
+        const __m128i i_v = _mm_set1_epi32(i), j_v = _mm_set1_epi32(j);
+        const __m128i same_side = _mm_cmpeq_epi32(_mm_cmpgt_epi32(k, i_v), _mm_cmpgt_epi32(l, j_v));
+        const __m128i off = _mm_or_si128(_mm_cmpeq_epi32(k, i_v), _mm_cmpeq_epi32(l, j_v));
+        mask &= _mm_movemask_ps(_mm_castsi128_ps(_mm_andnot_si128(off, same_side)));
+      }
       // (i, j) itself is no second lock.
       const int own = ad_a - b;
       mask &= (own >= 0) & (own < 4) ? ~(1 << own) : ~0;
@@ -1041,15 +1052,58 @@ class FastMatcher {
     lock_s_.resize(locks_.size());
     for (size_t x = 0; x < locks_.size(); ++x) lock_s_[x] = locks_[x].s;
     num_items_ = 0;
+#if PANOLOC_MATCHER_AVX2
+    // The shifts again, padded with +inf to whole vectors, for CountLocksAvx2.
+    count_locks_ = use_avx2_ && locks_.size() <= kMaxCountedLocks;
+    if (count_locks_) {
+      const size_t padded = (locks_.size() + 3) & ~size_t{3};
+      std::copy(lock_s_.begin(), lock_s_.end(), lock_s_padded_.begin());
+      std::fill(lock_s_padded_.begin() + locks_.size(), lock_s_padded_.begin() + padded, kInf);
+    }
+#endif
   }
   // An empty or NaN interval gives first >= last and is not kept.
   void AddToLocks(double lo, double hi, double w, int o, int p) {
     const size_t count = lock_s_.size();
-    const int first = static_cast<int>(BranchlessBound<false>(lock_s_.data(), count, lo));
-    const int last = static_cast<int>(BranchlessBound<true>(lock_s_.data(), count, hi));
+    int first, last;
+#if PANOLOC_MATCHER_AVX2
+    if (count_locks_) {
+      CountLocksAvx2(lo, hi, &first, &last);
+    } else
+#endif
+    {
+      first = static_cast<int>(BranchlessBound<false>(lock_s_.data(), count, lo));
+      last = static_cast<int>(BranchlessBound<true>(lock_s_.data(), count, hi));
+    }
     items_[num_items_] = {first, last, w, o, p};
     num_items_ += ((first < last) & (w > 0.0) & (lo <= hi)) ? 1 : 0;
   }
+#if PANOLOC_MATCHER_AVX2
+  // The two searches of AddToLocks over the sorted shifts, as counts (the locks with s < lo,
+  // and those with s <= hi): for a few dozen locks one pass of compares is faster than two
+  // searches whose every step waits for the one before it. The same results: NaN counts none,
+  // and the +inf padding counts only for hi = +inf, hence the clamp.
+  static constexpr size_t kMaxCountedLocks = 64;
+  [[gnu::target("avx2")]] void CountLocksAvx2(double lo, double hi, int* first, int* last) const {
+    const int count = static_cast<int>(lock_s_.size());
+    const double* s = lock_s_padded_.data();
+    const __m256d lo_v = _mm256_set1_pd(lo), hi_v = _mm256_set1_pd(hi);
+    __m256i below = _mm256_setzero_si256(), upto = _mm256_setzero_si256();
+    for (int x = 0; x < count; x += 4) {
+      const __m256d v = _mm256_loadu_pd(s + x);
+      // A true compare is all ones, i.e. -1 in each 64-bit lane.
+      below = _mm256_sub_epi64(below, _mm256_castpd_si256(_mm256_cmp_pd(v, lo_v, _CMP_LT_OQ)));
+      upto = _mm256_sub_epi64(upto, _mm256_castpd_si256(_mm256_cmp_pd(v, hi_v, _CMP_LE_OQ)));
+    }
+    const __m128i b2 = _mm_add_epi64(_mm256_castsi256_si128(below),
+                                     _mm256_extracti128_si256(below, 1));
+    const __m128i u2 = _mm_add_epi64(_mm256_castsi256_si128(upto),
+                                     _mm256_extracti128_si256(upto, 1));
+    *first = static_cast<int>(_mm_cvtsi128_si64(_mm_add_epi64(b2, _mm_unpackhi_epi64(b2, b2))));
+    *last = std::min(
+        count, static_cast<int>(_mm_cvtsi128_si64(_mm_add_epi64(u2, _mm_unpackhi_epi64(u2, u2)))));
+  }
+#endif
   void FinishLockBounds() {
     const int count = static_cast<int>(lock_s_.size());
     // The long supports, then the short ones, split without branches (which items are long is
@@ -1138,14 +1192,17 @@ class FastMatcher {
       // range_cells_ holds only cells with q_bound > 0.
       const bool meets = kAll ? r.Overlaps(lo, hi) & (r.q_bound > 0.0) : r.Overlaps(lo, hi);
       const double qb = r.q_bound * static_cast<double>(meets);
-      RaiseMax(max_o, adm[k].o, qb, sum_o);
-      RaiseMax(max_p, adm[k].p, qb, sum_p);
+      // The maxima only; summed once at the end, so that the loop carries no sum.
+      max_o[adm[k].o] = std::max(max_o[adm[k].o], qb);
+      max_p[adm[k].p] = std::max(max_p[adm[k].p], qb);
       if constexpr (kAll) {
         cells[count] = k;
         count += meets ? 1 : 0;
       }
     }
     if constexpr (kAll) num_range_cells_ = count;
+    for (int o = 0; o < m_; ++o) sum_o += max_o[o];
+    for (int p = 0; p < n_; ++p) sum_p += max_p[p];
     return std::min(sum_o, sum_p);
   }
 
@@ -1308,9 +1365,9 @@ class FastMatcher {
     int num_locks = 0;
     int first_b = 0;
 #if PANOLOC_MATCHER_AVX2
-    if (use_avx2_ && !check_order) {
+    if (use_avx2_) {
       first_b = count - count % 4;
-      num_locks = SecondLocksAvx2(first_b, ad_a, check_a);
+      num_locks = SecondLocksAvx2(first_b, i, j, ad_a, check_a, check_order);
     }
 #endif
     for (int b = first_b; b < count; ++b) {
@@ -1658,6 +1715,8 @@ class FastMatcher {
   };
   std::vector<PendingLock> locks_;
   std::vector<double> lock_s_, bound_;
+  std::vector<double> lock_s_padded_;  // lock_s_ padded with +inf (CountLocksAvx2)
+  bool count_locks_ = false;
   // A support of a cell as a range [first, last) of locks_, with its weight (an upper bound of
   // the cell's q) and the cell's segments.
   struct Item {
