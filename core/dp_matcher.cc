@@ -1186,7 +1186,14 @@ class FastMatcher {
     int* cells = range_cells_.data();
     const int n = kAll ? static_cast<int>(admitted_.size()) : num_range_cells_;
     int count = 0;
-    for (int x = 0; x < n; ++x) {
+    int x = 0;
+#if PANOLOC_MATCHER_AVX2
+    if (use_avx2_) {
+      x = n - n % 4;
+      count = RangeMaximaAvx2<kAll>(x, lo, hi);
+    }
+#endif
+    for (; x < n; ++x) {
       const int k = kAll ? x : cells[x];
       const Relaxed& r = rel[k];
       // range_cells_ holds only cells with q_bound > 0.
@@ -1205,6 +1212,57 @@ class FastMatcher {
     for (int p = 0; p < n_; ++p) sum_p += max_p[p];
     return std::min(sum_o, sum_p);
   }
+
+#if PANOLOC_MATCHER_AVX2
+  // RangeBoundOver's loop over its first n cells (a multiple of 4): the overlap tests four at a
+  // time, the maxima per cell as there. Returns the number of cells kept (kAll).
+  template <bool kAll>
+  [[gnu::target("avx2")]] int RangeMaximaAvx2(int n, double lo, double hi) {
+    double* max_o = max_o_.data();
+    double* max_p = max_p_.data();
+    const Relaxed* rel = relaxed_.data();
+    const Admission* adm = admitted_.data();
+    int* cells = range_cells_.data();
+    const __m256d lo_v = _mm256_set1_pd(lo), hi_v = _mm256_set1_pd(hi);
+    const __m256d zero = _mm256_setzero_pd();
+    int count = 0;
+    alignas(32) double qb[4];
+    for (int x = 0; x < n; x += 4) {
+      int k[4];
+      for (int lane = 0; lane < 4; ++lane) k[lane] = kAll ? x + lane : cells[x + lane];
+      const __m256d r0 = _mm256_loadu_pd(&rel[k[0]].lo1);
+      const __m256d r1 = _mm256_loadu_pd(&rel[k[1]].lo1);
+      const __m256d r2 = _mm256_loadu_pd(&rel[k[2]].lo1);
+      const __m256d r3 = _mm256_loadu_pd(&rel[k[3]].lo1);
+      const __m256d u0 = _mm256_permute2f128_pd(r0, r2, 0x20);  // lo1 hi1 of 0, 2
+      const __m256d u1 = _mm256_permute2f128_pd(r1, r3, 0x20);  // lo1 hi1 of 1, 3
+      const __m256d u2 = _mm256_permute2f128_pd(r0, r2, 0x31);  // lo2 hi2 of 0, 2
+      const __m256d u3 = _mm256_permute2f128_pd(r1, r3, 0x31);
+      const __m256d lo1 = _mm256_unpacklo_pd(u0, u1), hi1 = _mm256_unpackhi_pd(u0, u1);
+      const __m256d lo2 = _mm256_unpacklo_pd(u2, u3), hi2 = _mm256_unpackhi_pd(u2, u3);
+      // Relaxed::Overlaps.
+      __m256d meets = _mm256_or_pd(
+          _mm256_and_pd(_mm256_cmp_pd(lo1, hi_v, _CMP_LE_OQ), _mm256_cmp_pd(hi1, lo_v, _CMP_GE_OQ)),
+          _mm256_and_pd(_mm256_cmp_pd(lo2, hi_v, _CMP_LE_OQ), _mm256_cmp_pd(hi2, lo_v, _CMP_GE_OQ)));
+      const __m256d q = _mm256_set_pd(rel[k[3]].q_bound, rel[k[2]].q_bound, rel[k[1]].q_bound,
+                                      rel[k[0]].q_bound);
+      if constexpr (kAll) meets = _mm256_and_pd(meets, _mm256_cmp_pd(q, zero, _CMP_GT_OQ));
+      // q_bound where the cell meets the range, +0 elsewhere (as q_bound * 0 there).
+      _mm256_store_pd(qb, _mm256_and_pd(q, meets));
+      const int mask = _mm256_movemask_pd(meets);
+      for (int lane = 0; lane < 4; ++lane) {
+        const Admission& a = adm[k[lane]];
+        max_o[a.o] = std::max(max_o[a.o], qb[lane]);
+        max_p[a.p] = std::max(max_p[a.p], qb[lane]);
+        if constexpr (kAll) {
+          cells[count] = k[lane];
+          count += (mask >> lane) & 1;
+        }
+      }
+    }
+    return count;
+  }
+#endif
 
   // Zeroes the per-segment maxima of the row and column bounds.
   void ResetMaxima() {
