@@ -10,6 +10,7 @@
 
 #include "absl/base/internal/raw_logging.h"
 #include "core/dp_matcher.h"
+#include "core/matcher_internal.h"
 #include "core/pose2.h"
 #include "core/reference_matcher.h"
 #include "core/segment_extractor.h"
@@ -120,6 +121,14 @@ void BM_MatchScans20x20(benchmark::State& state) {
 }
 BENCHMARK(BM_MatchScans20x20)->Unit(benchmark::kMillisecond);
 
+// The same with the scalar kernels, as on a CPU without AVX2 (the results are bitwise the same).
+void BM_MatchScans20x20Scalar(benchmark::State& state) {
+  core::matcher_internal::SetAvx2KernelsEnabled(false);
+  TimeMatch(state, GetFixture().test, GetFixture().refs[0]);
+  core::matcher_internal::SetAvx2KernelsEnabled(true);
+}
+BENCHMARK(BM_MatchScans20x20Scalar)->Unit(benchmark::kMillisecond);
+
 // The tracking case: the reference was recorded near the test pose (as the engine's nearest
 // nodes are), so the true match dominates and the bounds prune more.
 void BM_MatchScansNearby20x20(benchmark::State& state) {
@@ -157,6 +166,13 @@ void BM_MatchAgainst20References(benchmark::State& state) {
   state.counters["complete_refs"] = complete;
 }
 BENCHMARK(BM_MatchAgainst20References)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_MatchAgainst20ReferencesScalar(benchmark::State& state) {
+  core::matcher_internal::SetAvx2KernelsEnabled(false);
+  BM_MatchAgainst20References(state);
+  core::matcher_internal::SetAvx2KernelsEnabled(true);
+}
+BENCHMARK(BM_MatchAgainst20ReferencesScalar)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace panoloc
