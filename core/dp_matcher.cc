@@ -9,8 +9,9 @@
 #include <utility>
 #include <vector>
 
-// The AVX2 kernels of the fast matcher (see RelaxAvx2), chosen at run time on x86-64.
-#if defined(__x86_64__) && defined(__GNUC__)
+// The AVX2 kernels of the fast matcher (see RelaxAvx2), chosen at run time on x86-64 (define
+// PANOLOC_NO_AVX2 to build the scalar loops alone).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(PANOLOC_NO_AVX2)
 #define PANOLOC_MATCHER_AVX2 1
 #else
 #define PANOLOC_MATCHER_AVX2 0
@@ -338,7 +339,9 @@ class FastMatcher {
     row_add_.resize(static_cast<size_t>(m_) * n_);
     col_add_.resize(static_cast<size_t>(m_) * n_);
     bound_.resize(static_cast<size_t>(m_) * n_);
+#if PANOLOC_MATCHER_AVX2
     lock_s_padded_.resize(static_cast<size_t>(m_) * n_ + 4);
+#endif
   }
 
   MatchResult Run() {
@@ -547,7 +550,7 @@ class FastMatcher {
         // (5.2); in cyclic mode a cell in row or column 0 other than (i, j) lies on no path.
         const bool keep = matcher_internal::Admitted(en.rotation, phi, gate) &
                           (!cyclic_ | ((ro == 0) == (rp == 0)));
-        ad_a = (o == i) & (p == j) ? count : ad_a;
+        ad_a = ((o == i) & (p == j)) ? count : ad_a;
         stage[count] = {o, p, ro, rp};
         count += keep ? 1 : 0;
       }
@@ -598,7 +601,7 @@ class FastMatcher {
       const __m128i rec[4] = {_mm_unpacklo_epi64(t0, t2), _mm_unpackhi_epi64(t0, t2),
                               _mm_unpacklo_epi64(t1, t3), _mm_unpackhi_epi64(t1, t3)};
       for (int lane = 0; lane < 4; ++lane) {
-        a = (en[lane].o == i) & (en[lane].p == j) ? count : a;
+        a = ((en[lane].o == i) & (en[lane].p == j)) ? count : a;
         _mm_storeu_si128(reinterpret_cast<__m128i*>(&stage[count]), rec[lane]);
         count += (keep >> lane) & 1;
       }
@@ -961,7 +964,7 @@ class FastMatcher {
       }
       // (i, j) itself is no second lock.
       const int own = ad_a - b;
-      mask &= (own >= 0) & (own < 4) ? ~(1 << own) : ~0;
+      mask &= ((own >= 0) & (own < 4)) ? ~(1 << own) : ~0;
       _mm256_store_pd(s_lanes, s_vec);
       for (int lane = 0; lane < 4; ++lane) {
         stage[num_locks] = {b + lane, s_lanes[lane]};
@@ -1773,8 +1776,10 @@ class FastMatcher {
   };
   std::vector<PendingLock> locks_;
   std::vector<double> lock_s_, bound_;
+#if PANOLOC_MATCHER_AVX2
   std::vector<double> lock_s_padded_;  // lock_s_ padded with +inf (CountLocksAvx2)
   bool count_locks_ = false;
+#endif
   // A support of a cell as a range [first, last) of locks_, with its weight (an upper bound of
   // the cell's q) and the cell's segments.
   struct Item {
