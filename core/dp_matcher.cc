@@ -205,6 +205,24 @@ constexpr int kPredB = -3;
 [[gnu::target("avx2")]] inline __m256d Lanes(const double* a, int i0, int i1, int i2, int i3) {
   return _mm256_set_pd(a[i3], a[i2], a[i1], a[i0]);
 }
+// The supports (lo1, hi1, lo2, hi2) of four relaxed models, one vector per end point.
+[[gnu::target("avx2")]] inline void LoadSupportsAvx2(const Relaxed& a, const Relaxed& b,
+                                                    const Relaxed& c, const Relaxed& d,
+                                                    __m256d* lo1, __m256d* hi1, __m256d* lo2,
+                                                    __m256d* hi2) {
+  const __m256d r0 = _mm256_loadu_pd(&a.lo1);
+  const __m256d r1 = _mm256_loadu_pd(&b.lo1);
+  const __m256d r2 = _mm256_loadu_pd(&c.lo1);
+  const __m256d r3 = _mm256_loadu_pd(&d.lo1);
+  const __m256d u0 = _mm256_permute2f128_pd(r0, r2, 0x20);  // lo1 hi1 of a, c
+  const __m256d u1 = _mm256_permute2f128_pd(r1, r3, 0x20);  // lo1 hi1 of b, d
+  const __m256d u2 = _mm256_permute2f128_pd(r0, r2, 0x31);  // lo2 hi2 of a, c
+  const __m256d u3 = _mm256_permute2f128_pd(r1, r3, 0x31);
+  *lo1 = _mm256_unpacklo_pd(u0, u1);
+  *hi1 = _mm256_unpackhi_pd(u0, u1);
+  *lo2 = _mm256_unpacklo_pd(u2, u3);
+  *hi2 = _mm256_unpackhi_pd(u2, u3);
+}
 // Relaxed::Contains on four shifts and four supports.
 [[gnu::target("avx2")]] inline __m256d InSupportAvx2(__m256d s, __m256d lo1, __m256d hi1,
                                                     __m256d lo2, __m256d hi2) {
@@ -939,17 +957,9 @@ class FastMatcher {
                                          _mm256_cmp_pd(AbsAvx2(xi_main), max_finite, _CMP_LE_OQ));
       const __m256d xi = _mm256_blendv_pd(dx_or_0, xi_main, good);
       const __m256d s_vec = _mm256_xor_pd(xi, sign);  // s = -xi
-      // The cells' own supports, transposed from their records.
-      const __m256d r0 = _mm256_loadu_pd(&rel[b].lo1);
-      const __m256d r1 = _mm256_loadu_pd(&rel[b + 1].lo1);
-      const __m256d r2 = _mm256_loadu_pd(&rel[b + 2].lo1);
-      const __m256d r3 = _mm256_loadu_pd(&rel[b + 3].lo1);
-      const __m256d u0 = _mm256_permute2f128_pd(r0, r2, 0x20);  // lo1 hi1 of 0, 2
-      const __m256d u1 = _mm256_permute2f128_pd(r1, r3, 0x20);  // lo1 hi1 of 1, 3
-      const __m256d u2 = _mm256_permute2f128_pd(r0, r2, 0x31);  // lo2 hi2 of 0, 2
-      const __m256d u3 = _mm256_permute2f128_pd(r1, r3, 0x31);
-      const __m256d lo1 = _mm256_unpacklo_pd(u0, u1), hi1 = _mm256_unpackhi_pd(u0, u1);
-      const __m256d lo2 = _mm256_unpacklo_pd(u2, u3), hi2 = _mm256_unpackhi_pd(u2, u3);
+      // The cells' own supports.
+      __m256d lo1, hi1, lo2, hi2;
+      LoadSupportsAvx2(rel[b], rel[b + 1], rel[b + 2], rel[b + 3], &lo1, &hi1, &lo2, &hi2);
       __m256d valid = InSupportAvx2(s_vec, lo1, hi1, lo2, hi2);
       if (check_a) valid = _mm256_and_pd(valid, InSupportAvx2(s_vec, a_lo1, a_hi1, a_lo2, a_hi2));
       int mask = _mm256_movemask_pd(valid);
@@ -1233,16 +1243,8 @@ class FastMatcher {
     for (int x = 0; x < n; x += 4) {
       int k[4];
       for (int lane = 0; lane < 4; ++lane) k[lane] = kAll ? x + lane : cells[x + lane];
-      const __m256d r0 = _mm256_loadu_pd(&rel[k[0]].lo1);
-      const __m256d r1 = _mm256_loadu_pd(&rel[k[1]].lo1);
-      const __m256d r2 = _mm256_loadu_pd(&rel[k[2]].lo1);
-      const __m256d r3 = _mm256_loadu_pd(&rel[k[3]].lo1);
-      const __m256d u0 = _mm256_permute2f128_pd(r0, r2, 0x20);  // lo1 hi1 of 0, 2
-      const __m256d u1 = _mm256_permute2f128_pd(r1, r3, 0x20);  // lo1 hi1 of 1, 3
-      const __m256d u2 = _mm256_permute2f128_pd(r0, r2, 0x31);  // lo2 hi2 of 0, 2
-      const __m256d u3 = _mm256_permute2f128_pd(r1, r3, 0x31);
-      const __m256d lo1 = _mm256_unpacklo_pd(u0, u1), hi1 = _mm256_unpackhi_pd(u0, u1);
-      const __m256d lo2 = _mm256_unpacklo_pd(u2, u3), hi2 = _mm256_unpackhi_pd(u2, u3);
+      __m256d lo1, hi1, lo2, hi2;
+      LoadSupportsAvx2(rel[k[0]], rel[k[1]], rel[k[2]], rel[k[3]], &lo1, &hi1, &lo2, &hi2);
       // Relaxed::Overlaps.
       __m256d meets = _mm256_or_pd(
           _mm256_and_pd(_mm256_cmp_pd(lo1, hi_v, _CMP_LE_OQ), _mm256_cmp_pd(hi1, lo_v, _CMP_GE_OQ)),
