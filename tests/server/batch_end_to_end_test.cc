@@ -8,6 +8,7 @@
 #include <fstream>
 #include <iterator>
 #include <thread>
+#include <variant>
 #include <vector>
 
 #include <gmock/gmock.h>
@@ -48,6 +49,39 @@ std::vector<double> LogStamps() {
     stamps.push_back(laser->scan.stamp_s());
   }
   return stamps;
+}
+
+// The excerpt's laser and odometry records `copies` times, each copy later than the one before
+// by the excerpt's span and a second, as a plain CARMEN log: a job long enough that a test can
+// act on it while it runs (the excerpt alone takes a few tens of milliseconds in BEST_MATCH).
+constexpr int kLongLogCopies = 20;
+constexpr int kLongLogScans = 60 * kLongLogCopies;
+std::string LongLogBytes() {
+  absl::StatusOr<hw::CarmenLog> excerpt = hw::ReadCarmenLog(kExcerpt);
+  EXPECT_TRUE(excerpt.ok()) << excerpt.status();
+  if (!excerpt.ok()) return "";
+  const std::vector<double> stamps = LogStamps();
+  const double period = stamps.back() - stamps.front() + 1.0;
+  hw::CarmenLog log;
+  for (int copy = 0; copy < kLongLogCopies; ++copy) {
+    const double shift = copy * period;
+    for (const hw::CarmenRecord& record : excerpt->records) {
+      if (const auto* laser = std::get_if<hw::LaserRecord>(&record)) {
+        hw::LaserRecord moved = *laser;
+        moved.timestamp_s += shift;
+        moved.logger_timestamp_s += shift;
+        log.records.push_back(moved);
+      } else if (const auto* odom = std::get_if<hw::OdometryRecord>(&record)) {
+        hw::OdometryRecord moved = *odom;
+        moved.timestamp_s += shift;
+        moved.logger_timestamp_s += shift;
+        log.records.push_back(moved);
+      }
+    }
+  }
+  absl::StatusOr<std::string> text = hw::FormatCarmenLog(log);
+  EXPECT_TRUE(text.ok()) << text.status();
+  return text.ok() ? *text : "";
 }
 
 std::unique_ptr<BatchRunner> MakeRunner(const std::string& db, int scans_per_commit = 32) {
@@ -186,7 +220,7 @@ TEST(BatchEndToEndTest, JobSurvivesAServerRestartWithCompleteOrderedResults) {
     runner->Start();
     TestServer server(backend.get(), {}, {}, runner.get());
     absl::StatusOr<v1::Job> job = server.client->SubmitLog(Header(v1::MODE_BEST_MATCH),
-                                                           ReadBytes(kExcerpt), absl::Seconds(30));
+                                                           LongLogBytes(), absl::Seconds(30));
     ASSERT_TRUE(job.ok()) << job.status();
     id = job->id();
     // Stop while the job is running, part-way through.
@@ -201,7 +235,7 @@ TEST(BatchEndToEndTest, JobSurvivesAServerRestartWithCompleteOrderedResults) {
     absl::StatusOr<storage::JobInfo> left = runner->Get(id);
     ASSERT_TRUE(left.ok());
     ASSERT_EQ(left->state, storage::JobState::kRunning) << "the job ended before the restart";
-    EXPECT_LT(left->scans_done, 60);
+    EXPECT_LT(left->scans_done, kLongLogScans);
   }
   // A new server on the same file picks the job up again from its first scan.
   std::unique_ptr<CoreBackend> backend = MakeBackend(db);
@@ -210,11 +244,11 @@ TEST(BatchEndToEndTest, JobSurvivesAServerRestartWithCompleteOrderedResults) {
   TestServer server(backend.get(), {}, {}, runner.get());
   absl::StatusOr<std::vector<v1::PoseUpdate>> results = AllResults(*server.client, id);
   ASSERT_TRUE(results.ok()) << results.status();
-  ASSERT_EQ(results->size(), 60u);
-  for (int i = 0; i < 60; ++i) EXPECT_EQ((*results)[i].scan_sequence(), i);
+  ASSERT_EQ(results->size(), static_cast<size_t>(kLongLogScans));
+  for (int i = 0; i < kLongLogScans; ++i) EXPECT_EQ((*results)[i].scan_sequence(), i);
   absl::StatusOr<v1::Job> job = server.client->GetJob(id);
   EXPECT_EQ(job->state(), v1::JOB_STATE_DONE);
-  EXPECT_EQ(job->scans_done(), 60);
+  EXPECT_EQ(job->scans_done(), kLongLogScans);
 }
 
 TEST(BatchEndToEndTest, CancelStopsARunningJob) {
@@ -224,7 +258,7 @@ TEST(BatchEndToEndTest, CancelStopsARunningJob) {
   runner->Start();
   TestServer server(backend.get(), {}, {}, runner.get());
   absl::StatusOr<v1::Job> job = server.client->SubmitLog(Header(v1::MODE_BEST_MATCH),
-                                                         ReadBytes(kExcerpt), absl::Seconds(30));
+                                                         LongLogBytes(), absl::Seconds(30));
   ASSERT_TRUE(job.ok()) << job.status();
   absl::StatusOr<v1::Job> cancelled = server.client->CancelJob(job->id());
   ASSERT_TRUE(cancelled.ok()) << cancelled.status();
@@ -233,7 +267,7 @@ TEST(BatchEndToEndTest, CancelStopsARunningJob) {
   EXPECT_EQ(streamed.code(), absl::StatusCode::kCancelled) << streamed;
   absl::StatusOr<v1::Job> final_job = server.client->GetJob(job->id());
   EXPECT_EQ(final_job->state(), v1::JOB_STATE_CANCELLED);
-  EXPECT_LT(final_job->scans_done(), 60);
+  EXPECT_LT(final_job->scans_done(), kLongLogScans);
   EXPECT_EQ(server.client->CancelJob(job->id()).status().code(),
             absl::StatusCode::kFailedPrecondition);
 }
