@@ -174,7 +174,8 @@ ShiftFrameStats InShiftFrame(const Eigen::Vector2d& mean, const Eigen::Matrix2d&
 
 // (5.17) for test segment k after the first lock and reference segment l; min_sin is
 // sin(MatcherOptions::min_lock_angle_rad).
-[[gnu::always_inline]] inline SecondShift ShiftOfLock(const ShiftFrameStats& k, const ShiftFrameStats& l, double min_sin) {
+[[gnu::always_inline]] inline SecondShift ShiftOfLock(const ShiftFrameStats& k,
+                                                     const ShiftFrameStats& l, double min_sin) {
   return OptimalSecondShiftInFrameSin(k.mx - l.mx, k.my - l.my, k.sxx + l.sxx, k.syy + l.syy,
                                       k.sxy + l.sxy, min_sin);
 }
@@ -821,8 +822,8 @@ class FastMatcher {
       const __m256d my = _mm256_set_pd(mean[o3].y(), mean[o2].y(), mean[o1].y(), mean[o0].y());
       const __m256d cb_raw = AbsAvx2(_mm256_add_pd(_mm256_mul_pd(wx, cx), _mm256_mul_pd(wy, cy)));
       const __m256d cb = _mm256_sub_pd(cb_raw, axis_eps);
-      const __m256d sb =
-          _mm256_add_pd(AbsAvx2(_mm256_sub_pd(_mm256_mul_pd(wx, cy), _mm256_mul_pd(wy, cx))), axis_eps);
+      const __m256d sb = _mm256_add_pd(
+          AbsAvx2(_mm256_sub_pd(_mm256_mul_pd(wx, cy), _mm256_mul_pd(wy, cx))), axis_eps);
       const __m256d A0 = _mm256_sub_pd(
           _mm256_add_pd(_mm256_mul_pd(cx, mx), _mm256_mul_pd(cy, my)), Lanes(cm, p0, p1, p2, p3));
       const __m256d B0 = _mm256_sub_pd(
@@ -1247,8 +1248,10 @@ class FastMatcher {
       LoadSupportsAvx2(rel[k[0]], rel[k[1]], rel[k[2]], rel[k[3]], &lo1, &hi1, &lo2, &hi2);
       // Relaxed::Overlaps.
       __m256d meets = _mm256_or_pd(
-          _mm256_and_pd(_mm256_cmp_pd(lo1, hi_v, _CMP_LE_OQ), _mm256_cmp_pd(hi1, lo_v, _CMP_GE_OQ)),
-          _mm256_and_pd(_mm256_cmp_pd(lo2, hi_v, _CMP_LE_OQ), _mm256_cmp_pd(hi2, lo_v, _CMP_GE_OQ)));
+          _mm256_and_pd(_mm256_cmp_pd(lo1, hi_v, _CMP_LE_OQ),
+                        _mm256_cmp_pd(hi1, lo_v, _CMP_GE_OQ)),
+          _mm256_and_pd(_mm256_cmp_pd(lo2, hi_v, _CMP_LE_OQ),
+                        _mm256_cmp_pd(hi2, lo_v, _CMP_GE_OQ)));
       const __m256d q = _mm256_set_pd(rel[k[3]].q_bound, rel[k[2]].q_bound, rel[k[1]].q_bound,
                                       rel[k[0]].q_bound);
       if constexpr (kAll) meets = _mm256_and_pd(meets, _mm256_cmp_pd(q, zero, _CMP_GT_OQ));
