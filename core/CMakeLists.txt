@@ -1,18 +1,22 @@
 add_library(panoloc_core
   dp_matcher.cc
   engine.cc
+  engine_chained.cc
   filters.cc
   graph_map.cc
   line_segment.cc
   matcher_internal.cc
   place_signature.cc
   similarity.cc
+  point_matcher.cc
   pose2.cc
   reference_matcher.cc
   relative_localization.cc
   second_shift.cc
   segment_extractor.cc
   scan.cc
+  scan_points.cc
+  verified_match.cc
 )
 add_library(panoloc::core ALIAS panoloc_core)
 target_include_directories(panoloc_core PUBLIC ${PROJECT_SOURCE_DIR})
@@ -23,6 +27,7 @@ target_link_libraries(panoloc_core PUBLIC
   absl::strings
   absl::str_format
   absl::raw_logging_internal
+  absl::flat_hash_map
   Threads::Threads
 )
 panoloc_set_warnings(panoloc_core)

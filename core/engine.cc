@@ -1,4 +1,5 @@
 #include "core/engine.h"
+#include "core/engine_internal.h"
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -292,6 +293,21 @@ std::vector<int> RankBySignature(const SegmentScan& scan, std::span<const Segmen
 
 }  // namespace
 
+namespace engine_internal {
+
+PoseStatus ToPoseStatus(LocalizationStatus s) { return core::ToPoseStatus(s); }
+
+Eigen::Matrix3d ScanNoise(const EngineOptions& o, const SegmentScan& test, const SegmentScan& ref,
+                          std::span<const SegmentPair> pairs) {
+  return core::ScanNoise(o, test, ref, pairs);
+}
+
+double MahalanobisSquared(const Pose2& pose, const PoseWithCovariance& predicted) {
+  return core::MahalanobisSquared(pose, predicted);
+}
+
+}  // namespace engine_internal
+
 EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode) {
   EngineOptions options;
   options.mode = mode;
@@ -401,11 +417,26 @@ absl::Status Validate(const RelocalizationOptions& o) {
   return absl::OkStatus();
 }
 
+const char* PoseStatusName(PoseStatus status) {
+  switch (status) {
+    case PoseStatus::kComplete:
+      return "COMPLETE";
+    case PoseStatus::kPartial:
+      return "PARTIAL";
+    case PoseStatus::kLost:
+      return "LOST";
+    case PoseStatus::kPredicted:
+      return "PREDICTED";
+    case PoseStatus::kAmbiguous:
+      return "AMBIGUOUS";
+  }
+  return "UNKNOWN";
+}
+
 std::string PoseEstimate::DebugString() const {
-  static constexpr const char* kNames[] = {"COMPLETE", "PARTIAL", "LOST"};
   return absl::StrFormat(
       "PoseEstimate{%s, frame=%d, node=%d, X=%s, s=[%.4f m, %.4f m, %.3f deg], Q=%.3f%s, %d alt}",
-      kNames[static_cast<int>(status)], frame, node, pose.DebugString(),
+      PoseStatusName(status), frame, node, pose.DebugString(),
       std::sqrt(std::max(0.0, covariance(0, 0))), std::sqrt(std::max(0.0, covariance(1, 1))),
       std::sqrt(std::max(0.0, covariance(2, 2))) * 180.0 / 3.141592653589793, q,
       ambiguous ? ", ambiguous" : "", alternatives.size());
@@ -418,9 +449,8 @@ absl::StatusOr<Engine> Engine::Create(const EngineOptions& options, GraphMap map
   return engine;
 }
 
-std::optional<PoseWithCovariance> Engine::Predict(const std::optional<Pose2>& odometry) const {
-  if (!options_.use_odometry || !have_pose_ || !odometry.has_value() ||
-      !last_odometry_.has_value()) {
+std::optional<PoseWithCovariance> Engine::OdometryDelta(const std::optional<Pose2>& odometry) const {
+  if (!options_.use_odometry || !odometry.has_value() || !last_odometry_.has_value()) {
     return std::nullopt;
   }
   const Pose2 delta = last_odometry_->inverse() * *odometry;
@@ -429,8 +459,15 @@ std::optional<PoseWithCovariance> Engine::Predict(const std::optional<Pose2>& od
   const double s_r = options_.odometry_min_sigma_rad +
                      options_.odometry_rotation_error * std::abs(delta.phi()) +
                      options_.odometry_rotation_error_rad_per_m * distance;
-  const Eigen::Matrix3d c_delta = Eigen::Vector3d(s_t * s_t, s_t * s_t, s_r * s_r).asDiagonal();
-  return Concatenate(pose_, {delta, c_delta});  // (6.28)-(6.30)
+  return PoseWithCovariance{delta,
+                            Eigen::Vector3d(s_t * s_t, s_t * s_t, s_r * s_r).asDiagonal()};
+}
+
+std::optional<PoseWithCovariance> Engine::Predict(const std::optional<Pose2>& odometry) const {
+  if (!have_pose_) return std::nullopt;
+  const std::optional<PoseWithCovariance> delta = OdometryDelta(odometry);
+  if (!delta.has_value()) return std::nullopt;
+  return Concatenate(pose_, *delta);  // (6.28)-(6.30)
 }
 
 std::vector<NodeId> Engine::SelectReferences(
@@ -579,62 +616,11 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
                                              const std::optional<Scan>& raw,
                                              const std::optional<Pose2>& odometry) {
   const std::optional<PoseWithCovariance> predicted = Predict(odometry);
+  const std::optional<PoseWithCovariance> odometry_delta = OdometryDelta(odometry);
   if (odometry.has_value()) last_odometry_ = odometry;
+  if (options_.mode == EngineMode::kChained) return ProcessChained(scan, odometry_delta);
   PoseEstimate estimate;
   const MatcherOptions& mo = options_.matcher;
-
-  if (options_.mode == EngineMode::kChained) {
-    if (!previous_scan_.has_value()) {
-      previous_scan_ = scan;
-      have_pose_ = true;
-      frame_ = 0;
-      pose_ = PoseWithCovariance{};
-      estimate.status = PoseStatus::kComplete;
-      estimate.frame = frame_;
-      return estimate;
-    }
-    const SegmentScan reference = *std::move(previous_scan_);
-    const MatchResult match = MatchScans(scan, reference, mo);
-    previous_scan_ = scan;
-    estimate.frame = frame_;
-    if (match.empty() || match.hypotheses.front().relative.status == LocalizationStatus::kFailed) {
-      // The chain is broken for good (6.3): the pose is kept but no longer maintained.
-      estimate.status = PoseStatus::kLost;
-      estimate.pose = pose_.pose;
-      estimate.covariance = pose_.covariance;
-      return estimate;
-    }
-    const MatchHypothesis* chosen = &match.hypotheses.front();
-    if (predicted.has_value() && match.ambiguous) {
-      // The odometry resolves the ambiguity (5.1.2): the near-equal hypothesis closest to it.
-      double best_d2 = std::numeric_limits<double>::infinity();
-      for (const MatchHypothesis& h : match.hypotheses) {
-        if (h.q < mo.ambiguity_ratio * match.q_max()) break;
-        if (h.relative.status == LocalizationStatus::kFailed) continue;
-        const PoseWithCovariance x =
-            Concatenate(pose_, {h.relative.T_ref_test, h.relative.covariance});
-        const double d2 = MahalanobisSquared(x.pose, *predicted);
-        if (d2 < best_d2) {
-          best_d2 = d2;
-          chosen = &h;
-        }
-      }
-    }
-    const MatchHypothesis& best = *chosen;
-    pose_ = Concatenate(pose_, {best.relative.T_ref_test,
-                                best.relative.covariance +
-                                    ScanNoise(options_, scan, reference, best.pairs)});
-    estimate.status = ToPoseStatus(best.relative.status);
-    estimate.pose = pose_.pose;
-    estimate.covariance = pose_.covariance;
-    estimate.q = best.q;
-    estimate.ambiguous = match.ambiguous;
-    if (estimate.status == PoseStatus::kPartial) {
-      const Eigen::Vector2d v2 = best.relative.well_determined_direction;
-      estimate.degenerate_direction = pose_.pose.rotation() * Eigen::Vector2d(-v2.y(), v2.x());
-    }
-    return estimate;
-  }
 
   const bool can_add =
       options_.mode == EngineMode::kBestMatch || options_.mode == EngineMode::kMapping;

@@ -14,6 +14,8 @@
 #include "core/place_signature.h"
 #include "core/pose2.h"
 #include "core/relative_localization.h"
+#include "core/point_matcher.h"
+#include "core/verified_match.h"
 
 namespace panoloc::core {
 
@@ -37,7 +39,15 @@ namespace panoloc::core {
 // On-disk/wire values: never renumber.
 enum class EngineMode : int { kChained = 0, kBestMatch = 1, kMapping = 2, kLocalizeOnly = 3 };
 
-enum class PoseStatus : int { kComplete = 0, kPartial = 1, kLost = 2 };
+// kComplete / kPartial: localized by the laser (6.2.2). kLost: no usable estimate. kPredicted:
+// the laser gave no match this scan; the pose is the last one moved by the odometry (or the
+// engine's motion model), with a covariance grown by its error model. kAmbiguous: several
+// hypotheses remain plausible (thesis ch. 8); the pose is the best track's, the others are in
+// PoseEstimate::alternatives, until one dominates.
+enum class PoseStatus : int { kComplete = 0, kPartial = 1, kLost = 2, kPredicted = 3, kAmbiguous = 4 };
+
+// "COMPLETE", "PARTIAL", "LOST", "PREDICTED", "AMBIGUOUS".
+const char* PoseStatusName(PoseStatus status);
 
 struct EngineOptions {
   EngineMode mode = EngineMode::kBestMatch;
@@ -148,6 +158,18 @@ struct EngineOptions {
   double odometry_rotation_error = 0.1;
   double odometry_rotation_error_rad_per_m = 0.02;
   double odometry_min_sigma_rad = 0.017453292519943295;  // 1 degree
+  // Odometry gate: a laser hypothesis farther than this squared Mahalanobis distance from the
+  // odometry's prediction (under the error model above) is dropped, unless no hypothesis inside
+  // it is verified and one outside it is, unambiguously (wheel slip), >= 0; 0 turns it off.
+  // 11.34: 99 % of chi^2(3).
+  double odometry_gate_chi2 = 11.344866730144373;
+  // Point-level verification (core/verified_match.h): every hypothesis of the DP, and the
+  // prediction of the motion prior, is refined against the reference's points and scored by its
+  // inliers and free-space violations; the verified score picks the winner and sets the
+  // ambiguity flag. kChained only so far. Needs SegmentScan::points (ExtractSegments fills
+  // them); scans without points are matched by the DP alone.
+  bool verify = true;
+  VerificationOptions verification;
 };
 
 absl::Status Validate(const EngineOptions& options);
@@ -213,6 +235,15 @@ class Engine {
  private:
   Engine(const EngineOptions& options, GraphMap map) : options_(options), map_(std::move(map)) {}
 
+  // kChained: the scan against the previous one (6.3), verified at point level.
+  absl::StatusOr<PoseEstimate> ProcessChained(const SegmentScan& scan,
+                                              const std::optional<PoseWithCovariance>& odometry);
+  // The chained step of the DP alone (verification off, or no points).
+  PoseEstimate ChainedByDp(const SegmentScan& scan, const SegmentScan& reference,
+                           const std::optional<PoseWithCovariance>& predicted);
+  // The odometry's displacement since the last scan with its error model, when use_odometry and
+  // both odometry poses are known.
+  std::optional<PoseWithCovariance> OdometryDelta(const std::optional<Pose2>& odometry) const;
   std::vector<NodeId> SelectReferences(const std::optional<PoseWithCovariance>& predicted) const;
   // The current pose moved by the odometry since the last scan, when use_odometry and both
   // odometry poses are known.
@@ -240,6 +271,8 @@ class Engine {
   NodeId last_node_ = kNoNode;
   bool lost_complete_ = false;  // kMapping: partial or lost since the last complete scan
   std::optional<SegmentScan> previous_scan_;  // kChained
+  PointIndex previous_index_;                 // kChained: the points of previous_scan_
+  std::optional<Pose2> last_motion_;          // kChained: the last verified displacement
   std::optional<Pose2> last_odometry_;        // odometry of the previous scan
 };
 

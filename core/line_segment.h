@@ -9,6 +9,7 @@
 
 #include "core/pose2.h"
 #include "core/scan.h"
+#include "core/scan_points.h"
 
 namespace panoloc::core {
 
@@ -90,6 +91,9 @@ struct SegmentScan {
   bool cyclic = false;
   SensorInfo sensor;
   double stamp_s = 0.0;
+  // The valid samples the segments were extracted from (ExtractSegments fills it), for
+  // point-level verification; empty when only the segments are known.
+  ScanPoints points;
 
   int size() const { return static_cast<int>(segments.size()); }
   std::string DebugString() const;

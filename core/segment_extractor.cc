@@ -387,6 +387,7 @@ absl::StatusOr<SegmentScan> ExtractSegments(const Scan& scan,
   result.cyclic = scan.IsPanoramic();
   result.sensor = scan.sensor();
   result.stamp_s = scan.stamp_s();
+  result.points = MakeScanPoints(scan);
 
   std::vector<int>& sample_index = ThreadBuffer<int, 0>();
   std::vector<Eigen::Vector2d>& valid = ThreadBuffer<Eigen::Vector2d, 0>();

@@ -1,0 +1,167 @@
+// kChained (6.3): each scan is localized against the previous one and the displacements are
+// concatenated (6.28)-(6.30). The DP's hypotheses and the motion prior's prediction are refined
+// and verified at point level (core/verified_match.h); the odometry, when given, gates the
+// hypotheses, decides between near-equal ones and bridges a scan the laser cannot localize.
+
+#include <cmath>
+#include <limits>
+
+#include "core/engine.h"
+#include "core/engine_internal.h"
+
+namespace panoloc::core {
+
+using engine_internal::MahalanobisSquared;
+using engine_internal::ScanNoise;
+using engine_internal::ToPoseStatus;
+
+namespace {
+
+// The prior of one chained step: the odometry's displacement with its error model and gate; or,
+// without odometry, the last verified displacement (a constant velocity) as a seed and tie
+// breaker only, with the engine's unknown-motion sigmas.
+std::optional<MotionPrior> StepPrior(const EngineOptions& o,
+                                     const std::optional<PoseWithCovariance>& odometry,
+                                     const std::optional<Pose2>& last_motion) {
+  if (odometry.has_value()) {
+    return MotionPrior{odometry->pose, odometry->covariance, o.odometry_gate_chi2};
+  }
+  if (!last_motion.has_value()) return std::nullopt;
+  const double s_t = o.motion_sigma_m, s_r = o.motion_sigma_rad;
+  return MotionPrior{*last_motion, Eigen::Vector3d(s_t * s_t, s_t * s_t, s_r * s_r).asDiagonal(),
+                     0.0};
+}
+
+}  // namespace
+
+PoseEstimate Engine::ChainedByDp(const SegmentScan& scan, const SegmentScan& reference,
+                                 const std::optional<PoseWithCovariance>& predicted) {
+  const MatcherOptions& mo = options_.matcher;
+  PoseEstimate estimate;
+  estimate.frame = frame_;
+  const MatchResult match = MatchScans(scan, reference, mo);
+  if (match.empty() || match.hypotheses.front().relative.status == LocalizationStatus::kFailed) {
+    estimate.status = PoseStatus::kLost;
+    return estimate;
+  }
+  const MatchHypothesis* chosen = &match.hypotheses.front();
+  if (predicted.has_value() && match.ambiguous) {
+    // The odometry resolves the ambiguity (5.1.2): the near-equal hypothesis closest to it.
+    double best_d2 = std::numeric_limits<double>::infinity();
+    for (const MatchHypothesis& h : match.hypotheses) {
+      if (h.q < mo.ambiguity_ratio * match.q_max()) break;
+      if (h.relative.status == LocalizationStatus::kFailed) continue;
+      const PoseWithCovariance x = Concatenate(pose_, {h.relative.T_ref_test, h.relative.covariance});
+      const double d2 = MahalanobisSquared(x.pose, *predicted);
+      if (d2 < best_d2) {
+        best_d2 = d2;
+        chosen = &h;
+      }
+    }
+  }
+  const MatchHypothesis& best = *chosen;
+  estimate.status = ToPoseStatus(best.relative.status);
+  estimate.pose = best.relative.T_ref_test;  // relative, composed by the caller
+  estimate.covariance =
+      best.relative.covariance + ScanNoise(options_, scan, reference, best.pairs);
+  estimate.q = best.q;
+  estimate.ambiguous = match.ambiguous;
+  if (estimate.status == PoseStatus::kPartial) {
+    const Eigen::Vector2d v2 = best.relative.well_determined_direction;
+    estimate.degenerate_direction = Eigen::Vector2d(-v2.y(), v2.x());
+  }
+  return estimate;
+}
+
+absl::StatusOr<PoseEstimate> Engine::ProcessChained(
+    const SegmentScan& scan, const std::optional<PoseWithCovariance>& odometry) {
+  const bool use_points = options_.verify && !scan.points.empty();
+  PointIndex index = use_points ? PointIndex(scan.points, options_.verification.points)
+                                : PointIndex();
+  PoseEstimate estimate;
+  if (!previous_scan_.has_value()) {
+    previous_scan_ = scan;
+    previous_index_ = std::move(index);
+    have_pose_ = true;
+    frame_ = 0;
+    pose_ = PoseWithCovariance{};
+    estimate.status = PoseStatus::kComplete;
+    estimate.frame = frame_;
+    return estimate;
+  }
+  const SegmentScan reference = *std::move(previous_scan_);
+  const PointIndex reference_index = std::move(previous_index_);
+  previous_scan_ = scan;
+  previous_index_ = std::move(index);
+  const PointIndex& test_index = previous_index_;
+
+  // The step relative to the previous scan: pose, covariance, status (6.2.2).
+  PoseEstimate step;
+  if (use_points && !reference_index.empty()) {
+    const MatchResult match = MatchScans(scan, reference, options_.matcher);
+    const std::optional<MotionPrior> prior = StepPrior(options_, odometry, last_motion_);
+    VerifiedMatch verified =
+        VerifyMatch(scan, reference, test_index, reference_index, match, prior,
+                    options_.verification, options_.matcher.localization);
+    if (verified.best() == nullptr && prior.has_value() && prior->gate_chi2 > 0.0) {
+      // Nothing verified near the odometry: perhaps the wheels slipped. A verified,
+      // unambiguous laser match elsewhere is taken over the odometry.
+      MotionPrior ungated = *prior;
+      ungated.gate_chi2 = 0.0;
+      VerifiedMatch retry =
+          VerifyMatch(scan, reference, test_index, reference_index, match, ungated,
+                      options_.verification, options_.matcher.localization);
+      if (retry.best() != nullptr && !retry.ambiguous) verified = std::move(retry);
+    }
+    if (const VerifiedHypothesis* best = verified.best()) {
+      step.status = ToPoseStatus(best->relative.status);
+      step.pose = best->relative.T_ref_test;
+      step.covariance =
+          best->relative.covariance + ScanNoise(options_, scan, reference, best->pairs);
+      step.q = best->q;
+      step.ambiguous = verified.ambiguous;
+      if (step.status == PoseStatus::kPartial) {
+        const Eigen::Vector2d v2 = best->relative.well_determined_direction;
+        step.degenerate_direction = Eigen::Vector2d(-v2.y(), v2.x());
+      }
+    } else {
+      step.status = PoseStatus::kLost;
+    }
+  } else {
+    std::optional<PoseWithCovariance> predicted;
+    if (odometry.has_value()) predicted = Concatenate(pose_, *odometry);
+    step = ChainedByDp(scan, reference, predicted);
+  }
+
+  estimate.frame = frame_;
+  if (step.status == PoseStatus::kLost) {
+    last_motion_.reset();
+    if (odometry.has_value()) {
+      // The laser gives nothing: the odometry bridges the step, its error model grows the
+      // covariance (6.28)-(6.30).
+      pose_ = Concatenate(pose_, *odometry);
+      estimate.status = PoseStatus::kPredicted;
+    } else {
+      // The chain is broken (6.3): the pose is kept but no longer maintained.
+      estimate.status = PoseStatus::kLost;
+    }
+    estimate.pose = pose_.pose;
+    estimate.covariance = pose_.covariance;
+    last_status_ = estimate.status;
+    return estimate;
+  }
+  last_motion_ = step.pose;
+  pose_ = Concatenate(pose_, {step.pose, step.covariance});
+  estimate.status = step.status;
+  estimate.pose = pose_.pose;
+  estimate.covariance = pose_.covariance;
+  estimate.q = step.q;
+  estimate.ambiguous = step.ambiguous;
+  if (estimate.status == PoseStatus::kPartial) {
+    estimate.degenerate_direction = pose_.pose.rotation() * step.degenerate_direction;
+  }
+  last_status_ = estimate.status;
+  return estimate;
+}
+
+}  // namespace panoloc::core

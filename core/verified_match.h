@@ -1,0 +1,96 @@
+#ifndef PANOLOC_CORE_VERIFIED_MATCH_H_
+#define PANOLOC_CORE_VERIFIED_MATCH_H_
+
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "absl/status/status.h"
+#include "core/dp_matcher.h"
+#include "core/line_segment.h"
+#include "core/point_matcher.h"
+#include "core/pose2.h"
+#include "core/relative_localization.h"
+
+namespace panoloc::core {
+
+// A scan-to-scan match whose hypotheses were refined and verified at point level
+// (core/point_matcher.h). The hypotheses come from the DP (chapter 5) and from seeds that a
+// motion prior gives (odometry, the last motion); each is refined by the point-level ICP, the
+// segments are paired anew at the refined pose and localized (6.12)-(6.18) for the status
+// (complete / partial, 6.2.2) and the covariance, and the point evidence is the score.
+
+struct VerificationOptions {
+  PointMatchOptions points;
+  // Refine the pose at point level (true), or only verify the DP's pose (false).
+  bool refine = true;
+  // A hypothesis is accepted when the inliers are at least this fraction of the visible points
+  // (both directions), in [0, 1] ...
+  double min_inlier_fraction = 0.5;
+  // ... the violations at most this fraction, in [0, 1] ...
+  double max_violation_fraction = 0.1;
+  // ... and at least this many points are inliers, >= 0.
+  int min_inliers = 20;
+  // Segments pair at the refined pose when their normals differ by at most this (radians, > 0),
+  // the test segment's mean lies within max_pair_distance_m of the reference line (metres, > 0),
+  // and their extents along the line overlap or come within max_pair_gap_m (metres, >= 0).
+  double max_pair_angle_rad = 0.08726646259971647;  // 5 degrees
+  double max_pair_distance_m = 0.1;
+  double max_pair_gap_m = 0.3;
+  // Two verified hypotheses are distinct beyond these (as MatcherOptions::distinct_*).
+  double distinct_translation_m = 0.25;
+  double distinct_rotation_rad = 0.17453292519943295;  // 10 degrees
+  // The match is ambiguous when a distinct accepted hypothesis scores at least this fraction of
+  // the best one, in (0, 1].
+  double ambiguity_ratio = 0.9;
+};
+
+absl::Status Validate(const VerificationOptions& options);
+
+// A motion prior for one match: the expected T_ref_test with its covariance. With `gate_chi2`
+// > 0 hypotheses beyond that squared Mahalanobis distance are dropped (odometry); 0 uses the
+// prior only as a seed and to break ties (a weak motion model).
+struct MotionPrior {
+  Pose2 T_ref_test;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Identity();
+  double gate_chi2 = 0.0;
+};
+
+struct VerifiedHypothesis {
+  RelativePose relative;  // T_ref_test refined; status and covariance from the segments
+  std::vector<SegmentPair> pairs;
+  double q = 0.0;  // the DP's Q of the hypothesis it came from; 0 for a prior seed
+  bool from_prior = false;
+  PointMatchResult evidence;
+  double prior_distance2 = 0.0;  // squared Mahalanobis distance from the prior, 0 without one
+  bool accepted = false;
+};
+
+struct VerifiedMatch {
+  // Accepted hypotheses first, each group by verified score, best first.
+  std::vector<VerifiedHypothesis> hypotheses;
+  bool ambiguous = false;
+  // The chosen hypothesis, or null when none was accepted.
+  const VerifiedHypothesis* best() const;
+};
+
+// The segment pairs that agree at `T_ref_test` (see VerificationOptions), each test segment with
+// at most one reference segment and vice versa, the closest first.
+std::vector<SegmentPair> PairsAtPose(const SegmentScan& test, const SegmentScan& ref,
+                                     const Pose2& T_ref_test, const VerificationOptions& options);
+
+// Refines and verifies the DP's hypotheses of `dp` and the prior's seed. `test_index` and
+// `ref_index` index the points of `test` and `ref`. With a prior, the chosen hypothesis is the
+// one nearest to it among the accepted ones scoring within ambiguity_ratio of the best (5.1.2).
+VerifiedMatch VerifyMatch(const SegmentScan& test, const SegmentScan& ref,
+                          const PointIndex& test_index, const PointIndex& ref_index,
+                          const MatchResult& dp, const std::optional<MotionPrior>& prior,
+                          const VerificationOptions& options,
+                          const RelativeLocalizationOptions& localization);
+
+}  // namespace panoloc::core
+
+#endif  // PANOLOC_CORE_VERIFIED_MATCH_H_
