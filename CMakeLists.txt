@@ -31,6 +31,7 @@ add_subdirectory(storage)
 add_subdirectory(proto)
 add_subdirectory(server)
 add_subdirectory(client)
+add_subdirectory(tools)
 
 if(PANOLOC_BUILD_TESTS)
   enable_testing()

@@ -99,3 +99,11 @@ panoloc_add_test(load_test
     server/load_test.cc
   LIBS panoloc::server panoloc::client panoloc::hw
 )
+
+# panoloc-eval's library: raw odometry chaining, pair scoring, the intel excerpt end to end.
+panoloc_add_test(tools_test
+  SOURCES
+    tools/eval_args_test.cc
+    tools/eval_pairs_test.cc
+  LIBS panoloc::tools
+)

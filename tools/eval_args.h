@@ -1,0 +1,32 @@
+#ifndef PANOLOC_TOOLS_EVAL_ARGS_H_
+#define PANOLOC_TOOLS_EVAL_ARGS_H_
+
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "tools/eval_pairs.h"
+
+// The command line of `panoloc-eval pairs`, parsed by hand so that every error names its flag.
+
+namespace panoloc::tools {
+
+struct PairsCommand {
+  std::string log;  // the CARMEN log to read
+  PairsOptions options;
+  bool json = false;  // one JSON object instead of the readable summary
+};
+
+// Parses the arguments after "pairs": exactly one LOG and the flags --odometry zero|raw|reference,
+// --mode chained|best-match|mapping, --max_scans N (N >= 0) and --json, in any order. A flag's
+// value may follow it or be joined with '='; hyphens and underscores are interchangeable in flag
+// names (--max-scans). InvalidArgument naming the flag for an unknown flag, a missing or bad
+// value, and for a missing or second LOG.
+absl::StatusOr<PairsCommand> ParsePairsCommand(const std::vector<std::string>& args);
+
+// The usage text of panoloc-eval, ending in '\n'.
+std::string EvalUsage();
+
+}  // namespace panoloc::tools
+
+#endif  // PANOLOC_TOOLS_EVAL_ARGS_H_

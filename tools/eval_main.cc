@@ -1,0 +1,71 @@
+// panoloc-eval: offline evaluation of the engine on recorded CARMEN logs. `panoloc-eval pairs`
+// scores the displacement between consecutive keyframes against the log's reference poses
+// (tools/eval_pairs.h).
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "hw/carmen_log.h"
+#include "tools/eval_args.h"
+#include "tools/eval_pairs.h"
+
+namespace {
+
+constexpr int kExitEngineError = 1;
+constexpr int kExitBadInput = 2;
+
+int Fail(int code, const absl::Status& status) {
+  std::fprintf(stderr, "panoloc-eval: %s\n", std::string(status.message()).c_str());
+  return code;
+}
+
+int RunPairs(const std::vector<std::string>& args) {
+  absl::StatusOr<panoloc::tools::PairsCommand> command = panoloc::tools::ParsePairsCommand(args);
+  if (!command.ok()) {
+    Fail(kExitBadInput, command.status());
+    std::fputs(panoloc::tools::EvalUsage().c_str(), stderr);
+    return kExitBadInput;
+  }
+  absl::StatusOr<panoloc::hw::CarmenLog> log = panoloc::hw::ReadCarmenLog(command->log);
+  if (!log.ok()) return Fail(kExitBadInput, log.status());
+  if (panoloc::tools::Keyframes(*log, 1).empty()) {
+    return Fail(kExitBadInput, absl::InvalidArgumentError(
+                                   command->log + ": no laser lines (FLASER, ROBOTLASER1, ...)"));
+  }
+  absl::StatusOr<panoloc::tools::PairsReport> report =
+      panoloc::tools::EvaluatePairs(*log, command->options);
+  if (!report.ok()) {
+    const int code = absl::IsInvalidArgument(report.status()) ? kExitBadInput : kExitEngineError;
+    return Fail(code, report.status());
+  }
+  if (command->json) {
+    std::printf("%s\n", panoloc::tools::FormatPairsReportJson(*report, command->log).c_str());
+  } else {
+    std::fputs(panoloc::tools::FormatPairsReport(*report, command->log).c_str(), stdout);
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::string> args(argv + 1, argv + argc);
+  if (args.empty() || args[0] == "--help" || args[0] == "-h" || args[0] == "help") {
+    std::fputs(panoloc::tools::EvalUsage().c_str(), args.empty() ? stderr : stdout);
+    return args.empty() ? kExitBadInput : 0;
+  }
+  if (args[0] != "pairs") {
+    std::fprintf(stderr, "panoloc-eval: unknown command '%s'\n", args[0].c_str());
+    std::fputs(panoloc::tools::EvalUsage().c_str(), stderr);
+    return kExitBadInput;
+  }
+  args.erase(args.begin());
+  for (const std::string& arg : args) {
+    if (arg == "--help" || arg == "-h") {
+      std::fputs(panoloc::tools::EvalUsage().c_str(), stdout);
+      return 0;
+    }
+  }
+  return RunPairs(args);
+}
