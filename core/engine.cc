@@ -335,6 +335,10 @@ EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode) 
 
 absl::Status Validate(const EngineOptions& o) {
   if (absl::Status s = Validate(o.matcher); !s.ok()) return s;
+  if (absl::Status s = Validate(o.verification); !s.ok()) return s;
+  if (!(o.odometry_gate_chi2 >= 0.0) || !std::isfinite(o.odometry_gate_chi2)) {
+    return absl::InvalidArgumentError("odometry_gate_chi2 must be finite and >= 0");
+  }
   if (o.max_references < 1) return absl::InvalidArgumentError("max_references must be >= 1");
   if (!(o.min_similarity > 0.0 && o.min_similarity <= 1.0)) {
     return absl::InvalidArgumentError("min_similarity must be in (0, 1]");

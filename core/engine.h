@@ -241,6 +241,9 @@ class Engine {
   // The chained step of the DP alone (verification off, or no points).
   PoseEstimate ChainedByDp(const SegmentScan& scan, const SegmentScan& reference,
                            const std::optional<PoseWithCovariance>& predicted);
+  // The matcher options of a verified match: more and weaker DP hypotheses than the DP alone
+  // reports (VerificationOptions::dp_hypotheses), since verification, not Q, picks the winner.
+  MatcherOptions VerifiedMatcherOptions() const;
   // The odometry's displacement since the last scan with its error model, when use_odometry and
   // both odometry poses are known.
   std::optional<PoseWithCovariance> OdometryDelta(const std::optional<Pose2>& odometry) const;

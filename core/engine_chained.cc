@@ -3,6 +3,7 @@
 // and verified at point level (core/verified_match.h); the odometry, when given, gates the
 // hypotheses, decides between near-equal ones and bridges a scan the laser cannot localize.
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -33,6 +34,14 @@ std::optional<MotionPrior> StepPrior(const EngineOptions& o,
 }
 
 }  // namespace
+
+MatcherOptions Engine::VerifiedMatcherOptions() const {
+  MatcherOptions mo = options_.matcher;
+  mo.max_hypotheses = std::max(mo.max_hypotheses, options_.verification.dp_hypotheses);
+  mo.min_hypothesis_ratio =
+      std::min(mo.min_hypothesis_ratio, options_.verification.dp_hypothesis_ratio);
+  return mo;
+}
 
 PoseEstimate Engine::ChainedByDp(const SegmentScan& scan, const SegmentScan& reference,
                                  const std::optional<PoseWithCovariance>& predicted) {
@@ -98,7 +107,7 @@ absl::StatusOr<PoseEstimate> Engine::ProcessChained(
   // The step relative to the previous scan: pose, covariance, status (6.2.2).
   PoseEstimate step;
   if (use_points && !reference_index.empty()) {
-    const MatchResult match = MatchScans(scan, reference, options_.matcher);
+    const MatchResult match = MatchScans(scan, reference, VerifiedMatcherOptions());
     const std::optional<MotionPrior> prior = StepPrior(options_, odometry, last_motion_);
     VerifiedMatch verified =
         VerifyMatch(scan, reference, test_index, reference_index, match, prior,

@@ -73,6 +73,10 @@ absl::Status Validate(const VerificationOptions& o) {
   if (!(o.ambiguity_ratio > 0.0 && o.ambiguity_ratio <= 1.0)) {
     return absl::InvalidArgumentError("ambiguity_ratio must be in (0, 1]");
   }
+  if (o.dp_hypotheses < 1 || !(o.dp_hypothesis_ratio > 0.0 && o.dp_hypothesis_ratio <= 1.0)) {
+    return absl::InvalidArgumentError(
+        "dp_hypotheses must be >= 1 and dp_hypothesis_ratio in (0, 1]");
+  }
   return absl::OkStatus();
 }
 

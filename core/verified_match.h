@@ -44,8 +44,17 @@ struct VerificationOptions {
   double distinct_translation_m = 0.25;
   double distinct_rotation_rad = 0.17453292519943295;  // 10 degrees
   // The match is ambiguous when a distinct accepted hypothesis scores at least this fraction of
-  // the best one, in (0, 1].
-  double ambiguity_ratio = 0.9;
+  // the best one, in (0, 1]. 0.8 rather than the DP's 0.9: the verified score of a corridor's
+  // aliases differs by the few points on its doors and ends, and 0.8 flags most of them (on the
+  // development logs intel and ACES, no guess: confident-wrong pairs 17 -> 10 and 22 -> 8,
+  // with no loss of correct ones).
+  double ambiguity_ratio = 0.8;
+  // The DP reports at least this many hypotheses (>= 1) down to this fraction of the best Q (in
+  // (0, 1]) for verification: the right one is often not the DP's best on a 180 degree scan
+  // (on intel and ACES, no guess: 3 / 0.8 -> 8 / 0.5 raises the success from 88.3 / 61.3 % to
+  // 90.1 / 68.1 %).
+  int dp_hypotheses = 8;
+  double dp_hypothesis_ratio = 0.5;
 };
 
 absl::Status Validate(const VerificationOptions& options);
