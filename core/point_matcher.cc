@@ -235,10 +235,13 @@ PointMatchResult RefineAndVerify(const PointIndex& test_index, const PointIndex&
   int correspondences = 0;
   double rms = 0.0;
   double gate = options.initial_gate_m;
-  const double c2 = options.robust_scale_m * options.robust_scale_m;
   for (int it = 0; it < options.max_iterations && !ref_index.empty(); ++it) {
     const Pose2 T(x(0), x(1), x(2));
     const Eigen::Matrix2d R = T.rotation();
+    // The robust scale follows the gate: while the pose may still be decimetres off, the few
+    // points that bind the weak direction (door jambs in a corridor) must keep their weight.
+    const double scale = std::max(options.robust_scale_m, options.robust_gate_fraction * gate);
+    const double c2 = scale * scale;
     Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
     Eigen::Vector3d g = Eigen::Vector3d::Zero();
     double weighted_r2 = 0.0, weight_sum = 0.0;

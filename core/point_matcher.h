@@ -42,13 +42,15 @@ struct PointMatchOptions {
   double gate_shrink = 0.7;
   // ... down to this, metres, in (0, initial_gate_m].
   double final_gate_m = 0.15;
-  // Scale of the Cauchy weight of a point-to-line residual, metres, > 0.
+  // Scale of the Cauchy weight of a point-to-line residual, metres, > 0 ...
   double robust_scale_m = 0.03;
+  // ... or this fraction of the current gate if larger, >= 0 (see RefineAndVerify).
+  double robust_gate_fraction = 0.5;
   // A reference point's normal comes from its neighbours in scan order within this distance,
   // metres, > 0; a neighbourhood that is not line-like (ratio of the smaller to the larger
   // eigenvalue above max_normal_eigen_ratio, in (0, 1)) gives no normal and the point is used
   // point-to-point.
-  double normal_radius_m = 0.25;
+  double normal_radius_m = 0.6;
   double max_normal_eigen_ratio = 0.15;
   // Evidence: a point is an inlier within this distance of the other scan's points, metres, > 0.
   double inlier_distance_m = 0.08;
