@@ -1,4 +1,5 @@
 add_library(panoloc_core
+  correlative_search.cc
   dp_matcher.cc
   engine.cc
   engine_chained.cc

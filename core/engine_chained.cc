@@ -112,6 +112,19 @@ absl::StatusOr<PoseEstimate> Engine::ProcessChained(
     VerifiedMatch verified =
         VerifyMatch(scan, reference, test_index, reference_index, match, prior,
                     options_.verification, options_.matcher.localization);
+    if ((verified.best() == nullptr || verified.ambiguous) &&
+        options_.verification.correlative_search) {
+      // The DP's translations may be the wrong ones along a weakly bound direction: seeds from
+      // a correlative search at its rotations.
+      const CorrelationGrid grid(reference.points, options_.verification.search);
+      const std::vector<double> rotations = CandidateRotations(match, prior);
+      const Eigen::Vector2d center =
+          prior.has_value() ? prior->T_ref_test.translation() : Eigen::Vector2d::Zero();
+      const std::vector<Pose2> seeds = CorrelativeSeeds(scan.points, grid, rotations, center,
+                                                        options_.verification.search);
+      verified = VerifyMatch(scan, reference, test_index, reference_index, match, prior,
+                             options_.verification, options_.matcher.localization, seeds);
+    }
     if (verified.best() == nullptr && prior.has_value() && prior->gate_chi2 > 0.0) {
       // Nothing verified near the odometry: perhaps the wheels slipped. A verified,
       // unambiguous laser match elsewhere is taken over the odometry.

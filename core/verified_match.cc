@@ -73,6 +73,7 @@ absl::Status Validate(const VerificationOptions& o) {
   if (!(o.ambiguity_ratio > 0.0 && o.ambiguity_ratio <= 1.0)) {
     return absl::InvalidArgumentError("ambiguity_ratio must be in (0, 1]");
   }
+  if (absl::Status s = Validate(o.search); !s.ok()) return s;
   if (o.dp_hypotheses < 1 || !(o.dp_hypothesis_ratio > 0.0 && o.dp_hypothesis_ratio <= 1.0)) {
     return absl::InvalidArgumentError(
         "dp_hypotheses must be >= 1 and dp_hypothesis_ratio in (0, 1]");
@@ -116,11 +117,30 @@ std::vector<SegmentPair> PairsAtPose(const SegmentScan& test, const SegmentScan&
   return pairs;
 }
 
+std::vector<double> CandidateRotations(const MatchResult& dp,
+                                       const std::optional<MotionPrior>& prior) {
+  constexpr double kSameRotationRad = 1.5 * 3.141592653589793 / 180.0;
+  std::vector<double> rotations;
+  auto add = [&](double phi) {
+    for (double r : rotations) {
+      if (std::abs(NormalizeAngle(r - phi)) <= kSameRotationRad) return;
+    }
+    rotations.push_back(phi);
+  };
+  if (prior.has_value()) add(prior->T_ref_test.phi());
+  for (const MatchHypothesis& h : dp.hypotheses) {
+    add(h.relative.status != LocalizationStatus::kFailed ? h.relative.T_ref_test.phi()
+                                                         : h.T_lock.phi());
+  }
+  return rotations;
+}
+
 VerifiedMatch VerifyMatch(const SegmentScan& test, const SegmentScan& ref,
                           const PointIndex& test_index, const PointIndex& ref_index,
                           const MatchResult& dp, const std::optional<MotionPrior>& prior,
                           const VerificationOptions& o,
-                          const RelativeLocalizationOptions& localization) {
+                          const RelativeLocalizationOptions& localization,
+                          std::span<const Pose2> extra_seeds) {
   struct Seed {
     Pose2 pose;
     double q;
@@ -133,6 +153,7 @@ VerifiedMatch VerifyMatch(const SegmentScan& test, const SegmentScan& ref,
                      h.q, false});
   }
   if (prior.has_value()) seeds.push_back({prior->T_ref_test, 0.0, true});
+  for (const Pose2& seed : extra_seeds) seeds.push_back({seed, 0.0, false});
 
   VerifiedMatch out;
   // Refined hypotheses closer than this are one (the ICP converged to the same pose).

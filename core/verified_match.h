@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "absl/status/status.h"
+#include "core/correlative_search.h"
 #include "core/dp_matcher.h"
 #include "core/line_segment.h"
 #include "core/point_matcher.h"
@@ -55,6 +56,11 @@ struct VerificationOptions {
   // 90.1 / 68.1 %).
   int dp_hypotheses = 8;
   double dp_hypothesis_ratio = 0.5;
+  // When the DP's hypotheses and the prior leave the match unverified or ambiguous, seeds from
+  // a correlative translation search at the DP's rotations (core/correlative_search.h) are
+  // verified too.
+  bool correlative_search = true;
+  CorrelativeSearchOptions search;
 };
 
 absl::Status Validate(const VerificationOptions& options);
@@ -98,7 +104,13 @@ VerifiedMatch VerifyMatch(const SegmentScan& test, const SegmentScan& ref,
                           const PointIndex& test_index, const PointIndex& ref_index,
                           const MatchResult& dp, const std::optional<MotionPrior>& prior,
                           const VerificationOptions& options,
-                          const RelativeLocalizationOptions& localization);
+                          const RelativeLocalizationOptions& localization,
+                          std::span<const Pose2> extra_seeds = {});
+
+// The rotations of the DP's hypotheses and of the prior, each once (within 1.5 degrees), for
+// the correlative search.
+std::vector<double> CandidateRotations(const MatchResult& dp,
+                                       const std::optional<MotionPrior>& prior);
 
 }  // namespace panoloc::core
 
