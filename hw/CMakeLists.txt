@@ -1,5 +1,6 @@
 add_library(panoloc_hw
   carmen_log.cc
+  odometry_interpolation.cc
   platform.cc
   plrf_model.cc
   polygon_world.cc

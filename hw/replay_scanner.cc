@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "hw/odometry_interpolation.h"
 
 namespace panoloc::hw {
 
@@ -59,6 +60,10 @@ absl::Status ReplayScanner::Open() {
     error_ = "the log has no laser scans";
     return absl::FailedPreconditionError(*error_);
   }
+  const std::vector<OdometryRecord> odometry = TimeOrderedOdometry(*log);
+  odometry_.clear();
+  odometry_.reserve(lasers_.size());
+  for (const LaserRecord& laser : lasers_) odometry_.push_back(LaserOdometry(laser, odometry));
   error_.reset();
   config_ = options_.recorded_config;
   next_ = 0;
@@ -71,6 +76,7 @@ absl::Status ReplayScanner::Close() {
   absl::MutexLock lock(&mu_);
   state_ = State::kClosed;
   lasers_.clear();
+  odometry_.clear();
   return absl::OkStatus();
 }
 
@@ -183,7 +189,7 @@ absl::StatusOr<ScanReading> ReplayScanner::NextScan(absl::Duration timeout) {
     reading.scan = scan;
   }
   reading.sequence = sequence_++;
-  reading.odometry_pose = laser.odom_pose;
+  reading.odometry_pose = odometry_[next_];
   if (const auto it = true_poses_.find(laser.timestamp_s); it != true_poses_.end()) {
     reading.true_pose = it->second;
   }

@@ -34,11 +34,13 @@ struct ReplayScannerOptions {
 absl::Status Validate(const ReplayScannerOptions& options);
 
 // Plays the laser lines of a CARMEN log (hw::ReadCarmenLog) as a Scanner. Every reading carries
-// the line's odometry pose, and the true pose of a TRUEPOS line with the same timestamp if there
-// is one. Pacing starts at the first NextScan after Start: scan i is due (stamp_i - stamp_0) /
-// speed after it; Stop pauses, Start re-bases at the next scan. Configure may lower the maximum
-// range (samples beyond it become invalid) and switch the laser off (all samples invalid).
-// Thread-safe.
+// the line's odometry pose (LaserOdometry in odometry_interpolation.h: the line's own for FLASER
+// and ROBOTLASER lines; for RAWLASER lines, which log none, the ODOM lines' pose interpolated at
+// the line's stamp, or none outside them), and the true pose of a TRUEPOS line with the same
+// timestamp if there is one. Pacing starts at the first NextScan after Start: scan i is due
+// (stamp_i - stamp_0) / speed after it; Stop pauses, Start re-bases at the next scan. Configure
+// may lower the maximum range (samples beyond it become invalid) and switch the laser off (all
+// samples invalid). Thread-safe.
 class ReplayScanner final : public Scanner {
  public:
   explicit ReplayScanner(ReplayScannerOptions options, ScannerClock clock = ScannerClock::Real());
@@ -69,6 +71,7 @@ class ReplayScanner final : public Scanner {
   State state_ ABSL_GUARDED_BY(mu_) = State::kClosed;
   std::optional<std::string> error_ ABSL_GUARDED_BY(mu_);
   std::vector<LaserRecord> lasers_ ABSL_GUARDED_BY(mu_);
+  std::vector<std::optional<core::Pose2>> odometry_ ABSL_GUARDED_BY(mu_);  // per laser
   std::map<double, core::Pose2> true_poses_ ABSL_GUARDED_BY(mu_);
   ScannerConfig config_ ABSL_GUARDED_BY(mu_);
   size_t next_ ABSL_GUARDED_BY(mu_) = 0;

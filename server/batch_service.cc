@@ -10,6 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "hw/carmen_log.h"
+#include "hw/odometry_interpolation.h"
 #include "server/conversions.h"
 #include "server/service_util.h"
 #include "server/services.h"
@@ -27,13 +28,9 @@ using internal::Reject;
 // Results read from the store per step of a results stream.
 constexpr int kResultsPerRead = 256;
 
-bool HasOdometry(hw::LaserKind kind) {
-  return kind == hw::LaserKind::kFlaser || kind == hw::LaserKind::kRlaser ||
-         kind == hw::LaserKind::kRobotLaser1 || kind == hw::LaserKind::kRobotLaser2;
-}
-
 // The scans of a CARMEN log upload: the laser lines of the first laser type in the log, with
-// their odometry pose where the line type logs one.
+// their odometry pose where the line type logs one, else (RAWLASER) the ODOM lines' pose
+// interpolated at the scan's stamp where the log has ODOM lines around it (hw::LaserOdometry).
 absl::StatusOr<std::vector<storage::JobScan>> ScansFromLog(std::string bytes) {
   absl::StatusOr<std::string> text =
       hw::DecompressLogBytes(std::move(bytes), kMaxDecompressedLogBytes);
@@ -46,6 +43,7 @@ absl::StatusOr<std::vector<storage::JobScan>> ScansFromLog(std::string bytes) {
     return absl::Status(log.status().code(),
                         absl::StrCat("carmen_log_chunk: ", log.status().message()));
   }
+  const std::vector<hw::OdometryRecord> odometry = hw::TimeOrderedOdometry(*log);
   std::vector<storage::JobScan> scans;
   std::optional<hw::LaserKind> kind;
   for (const hw::LaserRecord* laser : log->RecordsOf<hw::LaserRecord>()) {
@@ -53,7 +51,7 @@ absl::StatusOr<std::vector<storage::JobScan>> ScansFromLog(std::string bytes) {
     if (laser->kind != *kind) continue;
     storage::JobScan scan;
     scan.scan = laser->scan;
-    if (HasOdometry(laser->kind)) scan.odometry = laser->odom_pose;
+    scan.odometry = hw::LaserOdometry(*laser, odometry);
     scans.push_back(std::move(scan));
   }
   if (scans.empty()) return Invalid("carmen_log_chunk", "the log has no laser lines");

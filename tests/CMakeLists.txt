@@ -29,6 +29,7 @@ panoloc_add_test(core_test
 panoloc_add_test(hw_test
   SOURCES
     hw/carmen_log_test.cc
+    hw/odometry_interpolation_test.cc
     hw/platform_test.cc
     hw/plrf_model_test.cc
     hw/replay_scanner_test.cc
