@@ -1,6 +1,8 @@
 #include "client/output.h"
 
 #include <cmath>
+#include <string>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -23,6 +25,10 @@ std::string PoseStatusName(panoloc::v1::PoseStatus status) {
       return "PARTIAL";
     case panoloc::v1::POSE_STATUS_LOST:
       return "LOST";
+    case panoloc::v1::POSE_STATUS_PREDICTED:
+      return "PREDICTED";
+    case panoloc::v1::POSE_STATUS_AMBIGUOUS:
+      return "AMBIGUOUS";
     default:
       return "UNSPECIFIED";
   }
@@ -40,6 +46,12 @@ std::string JsonLine(const panoloc::v1::PoseUpdate& pose) {
     const double v = i < pose.covariance().values_size() ? pose.covariance().values(i) : 0.0;
     cov.push_back(absl::StrFormat("%.9g", std::isfinite(v) ? v : 0.0));
   }
+  std::vector<std::string> alternatives;
+  for (const panoloc::v1::Hypothesis& h : pose.alternatives()) {
+    alternatives.push_back(absl::StrFormat(
+        "{\"x\":%.6f,\"y\":%.6f,\"theta\":%.6f,\"q\":%.6g,\"frame\":%d,\"node\":%d}",
+        h.pose().x_m(), h.pose().y_m(), h.pose().theta_rad(), h.q(), h.frame(), h.node()));
+  }
   std::string extra;
   if (pose.has_odometry()) {
     absl::StrAppendFormat(&extra, ",\"odometry\":[%.6f,%.6f,%.6f]", pose.odometry().x_m(),
@@ -52,11 +64,11 @@ std::string JsonLine(const panoloc::v1::PoseUpdate& pose) {
   return absl::StrFormat(
       "{\"stamp\":%.6f,\"x\":%.6f,\"y\":%.6f,\"theta\":%.6f,\"cov\":[%s],\"status\":\"%s\","
       "\"frame\":%d,\"node\":%d,\"q\":%.6g,\"ambiguous\":%s,\"seq\":%d,\"epoch\":%d,"
-      "\"dropped\":%d%s}",
+      "\"dropped\":%d,\"alternatives\":[%s]%s}",
       Stamp(pose), pose.pose().x_m(), pose.pose().y_m(), pose.pose().theta_rad(),
       absl::StrJoin(cov, ","), PoseStatusName(pose.status()), pose.frame(), pose.node(), pose.q(),
       pose.ambiguous() ? "true" : "false", pose.scan_sequence(), pose.epoch(),
-      pose.dropped_before(), extra);
+      pose.dropped_before(), absl::StrJoin(alternatives, ","), extra);
 }
 
 std::string PrettyLine(const panoloc::v1::PoseUpdate& pose) {

@@ -139,6 +139,8 @@ struct TruthComparison {
   int complete = 0;
   int partial = 0;
   int lost = 0;
+  int predicted = 0;
+  int ambiguous = 0;
   int64_t first_sequence = -1;
   int64_t first_frame = -1;
   std::optional<Pose2> truth0, odometry0;
@@ -152,6 +154,8 @@ struct TruthComparison {
     complete += pose.status() == v1::POSE_STATUS_COMPLETE;
     partial += pose.status() == v1::POSE_STATUS_PARTIAL;
     lost += pose.status() == v1::POSE_STATUS_LOST;
+    predicted += pose.status() == v1::POSE_STATUS_PREDICTED;
+    ambiguous += pose.status() == v1::POSE_STATUS_AMBIGUOUS;
     if (!pose.has_truth()) return;
     if (!truth0.has_value()) {
       first_sequence = pose.scan_sequence();
@@ -208,9 +212,9 @@ int PrintComparison(const TruthComparison& c) {
                   e_odometry / e_panoloc);
     }
   }
-  std::printf("  %d poses: %d COMPLETE, %d PARTIAL, %d LOST; position error over the %d COMPLETE "
-              "poses in the first frame: RMS %.1f mm, max %.1f mm\n",
-              c.poses, c.complete, c.partial, c.lost, c.scored,
+  std::printf("  %d poses: %d COMPLETE, %d PARTIAL, %d LOST, %d PREDICTED, %d AMBIGUOUS; position "
+              "error over the %d COMPLETE poses in the first frame: RMS %.1f mm, max %.1f mm\n",
+              c.poses, c.complete, c.partial, c.lost, c.predicted, c.ambiguous, c.scored,
               c.scored > 0 ? 1000.0 * std::sqrt(c.sum_sq_error_m2 / c.scored) : 0.0,
               1000.0 * c.max_error_m);
   return 0;
@@ -525,13 +529,15 @@ std::string JobStateName(v1::JobState state) {
 }
 
 void PrintJob(const v1::Job& job) {
-  std::printf("job %lld: %s, mode %s%s%s, %lld/%lld scans (%lld complete, %lld partial, %lld lost)%s%s\n",
+  std::printf("job %lld: %s, mode %s%s%s, %lld/%lld scans (%lld complete, %lld partial, %lld lost, "
+              "%lld predicted, %lld ambiguous)%s%s\n",
               static_cast<long long>(job.id()), JobStateName(job.state()).c_str(),
               v1::Mode_Name(job.header().mode()).c_str(),
               job.header().map_name().empty() ? "" : ", map ",
               job.header().map_name().c_str(), static_cast<long long>(job.scans_done()),
               static_cast<long long>(job.scans_total()), static_cast<long long>(job.complete()),
               static_cast<long long>(job.partial()), static_cast<long long>(job.lost()),
+              static_cast<long long>(job.predicted()), static_cast<long long>(job.ambiguous()),
               job.error().empty() ? "" : ": ", job.error().c_str());
 }
 

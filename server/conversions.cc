@@ -85,8 +85,29 @@ v1::PoseStatus ToProto(core::PoseStatus status) {
       return v1::POSE_STATUS_PARTIAL;
     case core::PoseStatus::kLost:
       return v1::POSE_STATUS_LOST;
+    case core::PoseStatus::kPredicted:
+      return v1::POSE_STATUS_PREDICTED;
+    case core::PoseStatus::kAmbiguous:
+      return v1::POSE_STATUS_AMBIGUOUS;
   }
   return v1::POSE_STATUS_UNSPECIFIED;
+}
+
+absl::StatusOr<core::PoseStatus> PoseStatusFromProto(int status, const std::string& field) {
+  switch (status) {
+    case v1::POSE_STATUS_COMPLETE:
+      return core::PoseStatus::kComplete;
+    case v1::POSE_STATUS_PARTIAL:
+      return core::PoseStatus::kPartial;
+    case v1::POSE_STATUS_LOST:
+      return core::PoseStatus::kLost;
+    case v1::POSE_STATUS_PREDICTED:
+      return core::PoseStatus::kPredicted;
+    case v1::POSE_STATUS_AMBIGUOUS:
+      return core::PoseStatus::kAmbiguous;
+    default:
+      return Invalid(field, absl::StrCat("unknown or unspecified pose status ", status));
+  }
 }
 
 v1::PoseStatus ToProto(core::LocalizationStatus status) {
@@ -356,6 +377,8 @@ void ToProto(const PoseRecord& record, v1::PoseUpdate* out) {
   if (record.truth.has_value()) {
     ToProto(*record.truth, out->mutable_truth());
   }
+  out->clear_alternatives();
+  for (const core::PoseHypothesis& h : e.alternatives) ToProto(h, out->add_alternatives());
 }
 
 void ToProto(const core::PoseHypothesis& h, v1::Hypothesis* out) {
@@ -542,6 +565,8 @@ void ToProto(const storage::JobInfo& job, v1::Job* out) {
   out->set_complete(job.complete);
   out->set_partial(job.partial);
   out->set_lost(job.lost);
+  out->set_predicted(job.predicted);
+  out->set_ambiguous(job.ambiguous);
   ToProto(job.created_unix_s, out->mutable_created());
   if (job.finished_unix_s.has_value()) ToProto(*job.finished_unix_s, out->mutable_finished());
   out->set_cancel_requested(job.cancel_requested);

@@ -37,6 +37,9 @@ panoloc::v1::Mode ToProto(core::EngineMode mode);
 // InvalidArgument naming `field` for MODE_UNSPECIFIED and unknown values.
 absl::StatusOr<core::EngineMode> ModeFromProto(int mode, const std::string& field);
 panoloc::v1::PoseStatus ToProto(core::PoseStatus status);
+// The inverse of ToProto(core::PoseStatus); InvalidArgument naming `field` for
+// POSE_STATUS_UNSPECIFIED and unknown values.
+absl::StatusOr<core::PoseStatus> PoseStatusFromProto(int status, const std::string& field);
 panoloc::v1::PoseStatus ToProto(core::LocalizationStatus status);
 
 void ToProto(const Eigen::Matrix3d& covariance, panoloc::v1::Covariance3* out);
@@ -54,6 +57,7 @@ void ToProto(const core::SegmentScan& scan, panoloc::v1::SegmentScan* out);
 absl::StatusOr<core::SegmentScan> SegmentScanFromProto(const panoloc::v1::SegmentScan& scan,
                                                        const std::string& field);
 
+// Every field of the record, with the estimate's alternatives as PoseUpdate.alternatives.
 void ToProto(const PoseRecord& record, panoloc::v1::PoseUpdate* out);
 void ToProto(const core::PoseHypothesis& hypothesis, panoloc::v1::Hypothesis* out);
 

@@ -31,6 +31,23 @@ void FilterByPrior(const core::PoseHypothesis& prior, core::RelocalizationResult
   if (result.hypotheses.size() < 2) result.ambiguous = false;
 }
 
+// Whether a pose counts as localized for the epoch of the published poses (PoseUpdate.epoch
+// increases when localization is re-established after LOST). A PREDICTED pose (odometry or the
+// motion model carried it over a scan without a match) and an AMBIGUOUS one (the best of several
+// plausible tracks) are poses in the frame like COMPLETE and PARTIAL ones; only LOST has none.
+bool IsLocalized(core::PoseStatus status) {
+  switch (status) {
+    case core::PoseStatus::kComplete:
+    case core::PoseStatus::kPartial:
+    case core::PoseStatus::kPredicted:
+    case core::PoseStatus::kAmbiguous:
+      return true;
+    case core::PoseStatus::kLost:
+      return false;
+  }
+  return false;
+}
+
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<CoreBackend>> CoreBackend::Create(
@@ -199,7 +216,7 @@ void CoreBackend::ProcessReading(hw::ScanReading reading, absl::Time arrival) {
   {
     absl::MutexLock lock(&state_mu_);
     ++scans_processed_;
-    const bool localized = record.estimate.status != core::PoseStatus::kLost;
+    const bool localized = IsLocalized(record.estimate.status);
     if (localized && !localized_) ++epoch_;
     localized_ = localized;
     record.epoch = epoch_;

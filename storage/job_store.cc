@@ -12,11 +12,13 @@ namespace {
 
 constexpr char kSelectJob[] =
     "SELECT job_id, state, mode, map_name, use_odometry, created_unix_s, finished_unix_s, "
-    "scans_total, scans_done, n_complete, n_partial, n_lost, cancel_requested, error FROM jobs";
+    "scans_total, scans_done, n_complete, n_partial, n_lost, cancel_requested, error, "
+    "n_predicted, n_ambiguous FROM jobs";
 
 bool ValidState(int64_t v) { return v >= 1 && v <= 5; }
 bool ValidMode(int64_t v) { return v >= 0 && v <= 3; }
-bool ValidStatus(int64_t v) { return v >= 0 && v <= 2; }
+// core::PoseStatus: kComplete (0) .. kAmbiguous (4).
+bool ValidStatus(int64_t v) { return v >= 0 && v <= 4; }
 
 absl::StatusOr<JobInfo> ReadJobRow(const Statement& row) {
   JobInfo job;
@@ -40,6 +42,8 @@ absl::StatusOr<JobInfo> ReadJobRow(const Statement& row) {
   job.lost = row.ColumnInt64(11);
   job.cancel_requested = row.ColumnInt64(12) != 0;
   job.error = row.ColumnText(13);
+  job.predicted = row.ColumnInt64(14);
+  job.ambiguous = row.ColumnInt64(15);
   return job;
 }
 
@@ -216,6 +220,8 @@ absl::StatusOr<bool> JobStore::AppendResults(JobId id, const std::vector<JobResu
   int64_t complete = 0;
   int64_t partial = 0;
   int64_t lost = 0;
+  int64_t predicted = 0;
+  int64_t ambiguous = 0;
   {
     PANOLOC_ASSIGN_OR_RETURN(
         StatementRef ins,
@@ -260,6 +266,12 @@ absl::StatusOr<bool> JobStore::AppendResults(JobId id, const std::vector<JobResu
         case core::PoseStatus::kLost:
           ++lost;
           break;
+        case core::PoseStatus::kPredicted:
+          ++predicted;
+          break;
+        case core::PoseStatus::kAmbiguous:
+          ++ambiguous;
+          break;
       }
     }
   }
@@ -267,12 +279,16 @@ absl::StatusOr<bool> JobStore::AppendResults(JobId id, const std::vector<JobResu
     PANOLOC_ASSIGN_OR_RETURN(
         StatementRef upd,
         db_->Prepare("UPDATE jobs SET scans_done = scans_done + ?2, n_complete = n_complete + ?3, "
-                     "n_partial = n_partial + ?4, n_lost = n_lost + ?5 WHERE job_id = ?1"));
+                     "n_partial = n_partial + ?4, n_lost = n_lost + ?5, "
+                     "n_predicted = n_predicted + ?6, n_ambiguous = n_ambiguous + ?7 "
+                     "WHERE job_id = ?1"));
     PANOLOC_RETURN_IF_ERROR(upd->BindInt64(1, id));
     PANOLOC_RETURN_IF_ERROR(upd->BindInt64(2, static_cast<int64_t>(results.size())));
     PANOLOC_RETURN_IF_ERROR(upd->BindInt64(3, complete));
     PANOLOC_RETURN_IF_ERROR(upd->BindInt64(4, partial));
     PANOLOC_RETURN_IF_ERROR(upd->BindInt64(5, lost));
+    PANOLOC_RETURN_IF_ERROR(upd->BindInt64(6, predicted));
+    PANOLOC_RETURN_IF_ERROR(upd->BindInt64(7, ambiguous));
     PANOLOC_RETURN_IF_ERROR(upd->Run());
   }
   PANOLOC_RETURN_IF_ERROR(txn.Commit());
@@ -395,7 +411,7 @@ absl::StatusOr<int> JobStore::RequeueInterrupted() {
   PANOLOC_ASSIGN_OR_RETURN(
       StatementRef upd,
       db_->Prepare("UPDATE jobs SET state = ?2, scans_done = 0, n_complete = 0, n_partial = 0, "
-                   "n_lost = 0 WHERE state = ?1"));
+                   "n_lost = 0, n_predicted = 0, n_ambiguous = 0 WHERE state = ?1"));
   PANOLOC_RETURN_IF_ERROR(upd->BindInt64(1, static_cast<int>(JobState::kRunning)));
   PANOLOC_RETURN_IF_ERROR(upd->BindInt64(2, static_cast<int>(JobState::kQueued)));
   PANOLOC_RETURN_IF_ERROR(upd->Run());

@@ -19,10 +19,10 @@
 namespace panoloc::storage {
 
 // Batch jobs (offline matching of recorded scans) in the panoloc database file, next to the maps
-// (schema version 2, see schema.h):
+// (schema version 2, n_predicted and n_ambiguous since version 3, see schema.h):
 //   jobs(job_id PK, state (JobState), mode (core::EngineMode), map_name, use_odometry,
 //        created_unix_s, finished_unix_s NULL, scans_total, scans_done, n_complete, n_partial,
-//        n_lost, cancel_requested, error)
+//        n_lost, cancel_requested, error, n_predicted, n_ambiguous)
 //   job_scans(job_id -> jobs, seq, odom_x_m/odom_y_m/odom_phi_rad NULL, format_version,
 //             data (raw scan blob, scan_codec.h); PK (job_id, seq))
 //   job_results(job_id -> jobs, seq, stamp_s, status (core::PoseStatus), x_m, y_m, phi_rad,
@@ -65,6 +65,8 @@ struct JobInfo {
   int64_t complete = 0;
   int64_t partial = 0;
   int64_t lost = 0;
+  int64_t predicted = 0;  // core::PoseStatus::kPredicted
+  int64_t ambiguous = 0;  // core::PoseStatus::kAmbiguous
   bool cancel_requested = false;
   std::string error;
 };

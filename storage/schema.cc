@@ -127,6 +127,14 @@ CREATE TABLE job_results(
 );
 )sql";
 
+// Schema version 3: the pose statuses PREDICTED and AMBIGUOUS (core::PoseStatus 3 and 4) get
+// their own job counters; existing jobs keep their rows and count 0 of each (no earlier version
+// could produce them). job_results.status holds the new values unchanged.
+constexpr char kSchemaV3[] = R"sql(
+ALTER TABLE jobs ADD COLUMN n_predicted INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE jobs ADD COLUMN n_ambiguous INTEGER NOT NULL DEFAULT 0;
+)sql";
+
 struct Migration {
   int to_version;
   const char* sql;
@@ -135,10 +143,11 @@ struct Migration {
 constexpr Migration kMigrations[] = {
     {1, kSchemaV1},
     {2, kSchemaV2},
+    {3, kSchemaV3},
 };
 static_assert(std::size(kMigrations) == kStoreSchemaVersion);
 
-absl::Status Migrate(Database* db) {
+absl::Status Migrate(Database* db, int target_version) {
   PANOLOC_ASSIGN_OR_RETURN(int64_t app_id, db->QueryInt64("PRAGMA application_id"));
   PANOLOC_ASSIGN_OR_RETURN(int64_t version, db->QueryInt64("PRAGMA user_version"));
   if (app_id != 0 && app_id != kStoreApplicationId) {
@@ -151,7 +160,7 @@ absl::Status Migrate(Database* db) {
                                                       ")"));
   }
   for (const Migration& m : kMigrations) {
-    if (m.to_version <= version) continue;
+    if (m.to_version <= version || m.to_version > target_version) continue;
     PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db));
     // Another process may have migrated between our read and our write lock.
     PANOLOC_ASSIGN_OR_RETURN(int64_t current, db->QueryInt64("PRAGMA user_version"));
@@ -175,7 +184,18 @@ absl::Status Migrate(Database* db) {
 absl::StatusOr<std::unique_ptr<Database>> OpenStoreDatabase(const std::string& path,
                                                             const DatabaseOptions& options) {
   PANOLOC_ASSIGN_OR_RETURN(std::unique_ptr<Database> db, Database::Open(path, options));
-  PANOLOC_RETURN_IF_ERROR(Migrate(db.get()));
+  PANOLOC_RETURN_IF_ERROR(Migrate(db.get(), kStoreSchemaVersion));
+  return db;
+}
+
+absl::StatusOr<std::unique_ptr<Database>> OpenStoreDatabaseAtVersionForTesting(
+    const std::string& path, int version, const DatabaseOptions& options) {
+  if (version < 0 || version > kStoreSchemaVersion) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("version: must be in [0, ", kStoreSchemaVersion, "], got ", version));
+  }
+  PANOLOC_ASSIGN_OR_RETURN(std::unique_ptr<Database> db, Database::Open(path, options));
+  PANOLOC_RETURN_IF_ERROR(Migrate(db.get(), version));
   return db;
 }
 

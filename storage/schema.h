@@ -11,7 +11,8 @@ namespace panoloc::storage {
 
 // The schema of a panoloc database file, shared by MapStore and JobStore (one file holds both).
 // Version 1: the maps (see map_store.h). Version 2 adds the batch jobs (see job_store.h).
-inline constexpr int kStoreSchemaVersion = 2;
+// Version 3 adds the job counters n_predicted and n_ambiguous (in place: ALTER TABLE).
+inline constexpr int kStoreSchemaVersion = 3;
 // PRAGMA application_id of a panoloc file: "PLOC".
 inline constexpr int64_t kStoreApplicationId = 0x504C4F43;
 
@@ -21,6 +22,12 @@ inline constexpr int64_t kStoreApplicationId = 0x504C4F43;
 // one newer than this build.
 absl::StatusOr<std::unique_ptr<Database>> OpenStoreDatabase(const std::string& path,
                                                             const DatabaseOptions& options = {});
+
+// Tests of the migrations only: opens the file and migrates it no further than `version`
+// (in [0, kStoreSchemaVersion]), so that a test can make a file as an older build left it.
+// InvalidArgument for a version out of range, else as OpenStoreDatabase.
+absl::StatusOr<std::unique_ptr<Database>> OpenStoreDatabaseAtVersionForTesting(
+    const std::string& path, int version, const DatabaseOptions& options = {});
 
 }  // namespace panoloc::storage
 

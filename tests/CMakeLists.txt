@@ -83,11 +83,13 @@ panoloc_add_test(server_test
   LIBS panoloc::server panoloc::client
 )
 
-# The client: the SVG map renderer, and `panoloc map render` against a real loopback server.
+# The client: the text forms of poses, the SVG map renderer, and `panoloc map render` against a
+# real loopback server.
 panoloc_add_test(client_test
   SOURCES
     client/map_render_end_to_end_test.cc
     client/map_svg_test.cc
+    client/output_test.cc
   LIBS panoloc::client panoloc::server
 )
 target_compile_definitions(client_test PRIVATE PANOLOC_CLI="$<TARGET_FILE:panoloc>")

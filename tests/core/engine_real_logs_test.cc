@@ -113,7 +113,7 @@ double Mean(const std::vector<double>& values) {
 struct Evaluation {
   int scans = 0;
   int keyframes = 0;
-  int complete = 0, partial = 0, lost = 0;
+  int complete = 0, partial = 0, lost = 0, predicted = 0, ambiguous = 0;
   int nodes = 0, frames = 0;
   int pairs = 0;          // consecutive keyframe pairs
   int new_frame_pairs = 0;  // the second keyframe started or switched coordinate system
@@ -125,11 +125,13 @@ struct Evaluation {
 
   void Print(const std::string& name) const {
     std::printf(
-        "%s: %d scans, %d keyframes (%d complete, %d partial, %d lost), %d nodes, %d frames; "
+        "%s: %d scans, %d keyframes (%d complete, %d partial, %d lost, %d predicted, %d "
+        "ambiguous), %d nodes, %d frames; "
         "%zu of %d keyframe pairs evaluated (%d across frames); translation error mean %.4f m, "
         "p95 %.4f m, max %.4f m; rotation error mean %.3f deg, p95 %.3f deg, max %.3f deg; "
         "%d rejoins of existing frames, %d wrong\n",
-        name.c_str(), scans, keyframes, complete, partial, lost, nodes, frames,
+        name.c_str(), scans, keyframes, complete, partial, lost, predicted, ambiguous, nodes,
+        frames,
         translation_errors_m.size(), pairs, new_frame_pairs, Mean(translation_errors_m),
         Percentile(translation_errors_m, 0.95), Percentile(translation_errors_m, 1.0),
         Mean(rotation_errors_rad) / kDeg, Percentile(rotation_errors_rad, 0.95) / kDeg,
@@ -180,6 +182,12 @@ Evaluation RunMapping(const LogKeyframes& log) {
         break;
       case PoseStatus::kLost:
         ++ev.lost;
+        break;
+      case PoseStatus::kPredicted:
+        ++ev.predicted;
+        break;
+      case PoseStatus::kAmbiguous:
+        ++ev.ambiguous;
         break;
     }
     if (e->new_node.has_value()) keyframe_of_node[*e->new_node] = k;

@@ -140,6 +140,117 @@ TEST(ConversionsTest, ModesAreValidated) {
   }
 }
 
+constexpr core::PoseStatus kAllPoseStatuses[] = {
+    core::PoseStatus::kComplete, core::PoseStatus::kPartial, core::PoseStatus::kLost,
+    core::PoseStatus::kPredicted, core::PoseStatus::kAmbiguous};
+
+TEST(ConversionsTest, EveryPoseStatusRoundTripsWithStableWireValues) {
+  namespace v1 = panoloc::v1;
+  // The wire values are fixed: the new statuses got new numbers, the old ones kept theirs.
+  EXPECT_EQ(ToProto(core::PoseStatus::kComplete), v1::POSE_STATUS_COMPLETE);
+  EXPECT_EQ(ToProto(core::PoseStatus::kPartial), v1::POSE_STATUS_PARTIAL);
+  EXPECT_EQ(ToProto(core::PoseStatus::kLost), v1::POSE_STATUS_LOST);
+  EXPECT_EQ(ToProto(core::PoseStatus::kPredicted), v1::POSE_STATUS_PREDICTED);
+  EXPECT_EQ(ToProto(core::PoseStatus::kAmbiguous), v1::POSE_STATUS_AMBIGUOUS);
+  EXPECT_EQ(v1::POSE_STATUS_COMPLETE, 1);
+  EXPECT_EQ(v1::POSE_STATUS_PARTIAL, 2);
+  EXPECT_EQ(v1::POSE_STATUS_LOST, 3);
+  EXPECT_EQ(v1::POSE_STATUS_PREDICTED, 4);
+  EXPECT_EQ(v1::POSE_STATUS_AMBIGUOUS, 5);
+  for (core::PoseStatus status : kAllPoseStatuses) {
+    absl::StatusOr<core::PoseStatus> back = PoseStatusFromProto(ToProto(status), "status");
+    ASSERT_TRUE(back.ok()) << core::PoseStatusName(status) << ": " << back.status();
+    EXPECT_EQ(*back, status) << core::PoseStatusName(status);
+    // The proto enum's name ends in the core name.
+    EXPECT_EQ(v1::PoseStatus_Name(ToProto(status)),
+              std::string("POSE_STATUS_") + core::PoseStatusName(status));
+  }
+  const absl::Status unspecified =
+      PoseStatusFromProto(v1::POSE_STATUS_UNSPECIFIED, "pose.status").status();
+  EXPECT_EQ(unspecified.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(unspecified.message()), HasSubstr("pose.status"));
+  EXPECT_EQ(PoseStatusFromProto(6, "status").status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(PoseStatusFromProto(-1, "status").status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(ConversionsTest, EveryPoseStatusReachesLivePosesAndBatchResults) {
+  for (core::PoseStatus status : kAllPoseStatuses) {
+    PoseRecord record;
+    record.estimate.status = status;
+    panoloc::v1::PoseUpdate live;
+    ToProto(record, &live);
+    EXPECT_EQ(*PoseStatusFromProto(live.status(), "status"), status);
+    storage::JobResult result;
+    result.status = status;
+    panoloc::v1::PoseUpdate batch;
+    ToProto(result, core::EngineMode::kBestMatch, &batch);
+    EXPECT_EQ(*PoseStatusFromProto(batch.status(), "status"), status);
+  }
+}
+
+TEST(ConversionsTest, PoseUpdateCarriesTheAlternatives) {
+  PoseRecord record;
+  record.estimate.status = core::PoseStatus::kAmbiguous;
+  record.estimate.ambiguous = true;
+  record.estimate.pose = core::Pose2(1.0, 2.0, 0.5);
+  record.estimate.frame = 3;
+  record.estimate.node = 11;
+  for (int i = 0; i < 2; ++i) {
+    core::PoseHypothesis h;
+    h.node = 20 + i;
+    h.frame = 3 + i;
+    h.pose = core::Pose2(-1.0 - i, 4.0, -2.5 + i);
+    h.covariance = (1e-4 * (i + 1)) * Eigen::Matrix3d::Identity();
+    h.status = i == 0 ? core::LocalizationStatus::kComplete : core::LocalizationStatus::kPartial;
+    h.q = 7.5 - i;
+    h.similarity = 0.6 - 0.1 * i;
+    record.estimate.alternatives.push_back(h);
+  }
+  panoloc::v1::PoseUpdate proto;
+  ToProto(record, &proto);
+  EXPECT_EQ(proto.status(), panoloc::v1::POSE_STATUS_AMBIGUOUS);
+  EXPECT_TRUE(proto.ambiguous());
+  ASSERT_EQ(proto.alternatives_size(), 2);
+  for (int i = 0; i < 2; ++i) {
+    const panoloc::v1::Hypothesis& a = proto.alternatives(i);
+    const core::PoseHypothesis& h = record.estimate.alternatives[i];
+    EXPECT_EQ(a.node(), h.node);
+    EXPECT_EQ(a.frame(), h.frame);
+    EXPECT_NEAR(a.pose().x_m(), h.pose.x(), kTolerance);
+    EXPECT_NEAR(a.pose().y_m(), h.pose.y(), kTolerance);
+    EXPECT_NEAR(a.pose().theta_rad(), h.pose.phi(), kTolerance);
+    ASSERT_EQ(a.covariance().values_size(), 9);
+    EXPECT_NEAR(a.covariance().values(0), h.covariance(0, 0), kTolerance);
+    EXPECT_EQ(a.status(), ToProto(h.status));
+    EXPECT_DOUBLE_EQ(a.q(), h.q);
+    EXPECT_DOUBLE_EQ(a.similarity(), h.similarity);
+  }
+  EXPECT_EQ(proto.alternatives(1).status(), panoloc::v1::POSE_STATUS_PARTIAL);
+  // Converting into a reused message replaces the alternatives.
+  record.estimate.alternatives.pop_back();
+  ToProto(record, &proto);
+  EXPECT_EQ(proto.alternatives_size(), 1);
+}
+
+TEST(ConversionsTest, JobCountsIncludePredictedAndAmbiguous) {
+  storage::JobInfo job;
+  job.id = 4;
+  job.scans_total = 20;
+  job.scans_done = 15;
+  job.complete = 5;
+  job.partial = 4;
+  job.lost = 3;
+  job.predicted = 2;
+  job.ambiguous = 1;
+  panoloc::v1::Job proto;
+  ToProto(job, &proto);
+  EXPECT_EQ(proto.complete(), 5);
+  EXPECT_EQ(proto.partial(), 4);
+  EXPECT_EQ(proto.lost(), 3);
+  EXPECT_EQ(proto.predicted(), 2);
+  EXPECT_EQ(proto.ambiguous(), 1);
+}
+
 TEST(ConversionsTest, MapArchiveRoundTrip) {
   absl::StatusOr<core::SegmentScan> segments = core::ExtractSegments(SquareRoomScan());
   ASSERT_TRUE(segments.ok());

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "storage/map_store.h"
+#include "storage/schema.h"
 #include "storage/sqlite.h"
 #include "tests/storage/test_util.h"
 
@@ -246,6 +247,130 @@ TEST(JobStoreTest, MapsAndJobsShareOneFileAtOneSchemaVersion) {
   ASSERT_TRUE((*maps)->DeleteMap(*(*maps)->FindMap("lab")).ok());
   EXPECT_EQ((*jobs)->ListJobs()->size(), 1u);
   EXPECT_TRUE((*maps)->CheckIntegrity().ok());
+}
+
+TEST(JobStoreTest, CountsPredictedAndAmbiguousResultsOnTheirOwn) {
+  auto store = JobStore::Open(TempDbPath("jobs"));
+  ASSERT_TRUE(store.ok());
+  const JobId id = *(*store)->CreateJob({}, MakeScans(6), 1);
+  ASSERT_TRUE((*store)->ClaimNextQueued().ok());
+  ASSERT_TRUE((*store)
+                  ->AppendResults(id, {MakeResult(0, core::PoseStatus::kComplete),
+                                       MakeResult(1, core::PoseStatus::kPredicted),
+                                       MakeResult(2, core::PoseStatus::kAmbiguous),
+                                       MakeResult(3, core::PoseStatus::kPredicted),
+                                       MakeResult(4, core::PoseStatus::kLost),
+                                       MakeResult(5, core::PoseStatus::kPartial)})
+                  .ok());
+  absl::StatusOr<JobInfo> job = (*store)->GetJob(id);
+  ASSERT_TRUE(job.ok()) << job.status();
+  EXPECT_EQ(job->scans_done, 6);
+  EXPECT_EQ(job->complete, 1);
+  EXPECT_EQ(job->partial, 1);
+  EXPECT_EQ(job->lost, 1);
+  EXPECT_EQ(job->predicted, 2);
+  EXPECT_EQ(job->ambiguous, 1);
+  absl::StatusOr<std::vector<JobResult>> results = (*store)->ReadResults(id, 0, 10);
+  ASSERT_TRUE(results.ok()) << results.status();
+  ASSERT_EQ(results->size(), 6u);
+  EXPECT_EQ((*results)[1].status, core::PoseStatus::kPredicted);
+  EXPECT_EQ((*results)[2].status, core::PoseStatus::kAmbiguous);
+  // A restart drops the partial results and every counter with them.
+  EXPECT_EQ(*(*store)->RequeueInterrupted(), 1);
+  job = (*store)->GetJob(id);
+  EXPECT_EQ(job->predicted, 0);
+  EXPECT_EQ(job->ambiguous, 0);
+  // A status beyond the known ones is a corrupt row.
+  ASSERT_TRUE((*store)->ClaimNextQueued().ok());
+  ASSERT_TRUE((*store)->AppendResults(id, {MakeResult(0, core::PoseStatus::kComplete)}).ok());
+  ASSERT_TRUE((*store)->database()->Execute("UPDATE job_results SET status = 5").ok());
+  EXPECT_EQ((*store)->ReadResults(id, 0, 10).status().code(), absl::StatusCode::kDataLoss);
+}
+
+// A file as a version-2 build left it (maps and jobs, no n_predicted / n_ambiguous) is migrated
+// in place to the current version and keeps its maps, jobs, counters and results.
+TEST(JobStoreTest, MigratesVersion2FileInPlaceKeepingItsData) {
+  const std::string path = TempDbPath("v2");
+  {
+    absl::StatusOr<std::unique_ptr<Database>> db = OpenStoreDatabaseAtVersionForTesting(path, 2);
+    ASSERT_TRUE(db.ok()) << db.status();
+    ASSERT_EQ(*(*db)->QueryInt64("PRAGMA user_version"), 2);
+    ASSERT_TRUE((*db)
+                    ->Execute("INSERT INTO maps(map_id, name, created_unix_s) VALUES (1, 'lab', 5);"
+                              "INSERT INTO jobs(job_id, state, mode, map_name, use_odometry, "
+                              "created_unix_s, finished_unix_s, scans_total, scans_done, "
+                              "n_complete, n_partial, n_lost, error) VALUES "
+                              "(7, 3, 1, '', 1, 10.5, 20.5, 3, 3, 1, 1, 1, ''),"
+                              "(8, 2, 0, '', 0, 30.0, NULL, 4, 1, 1, 0, 0, '');"
+                              "INSERT INTO job_results VALUES "
+                              "(7, 0, 100.0, 0, 1.0, 2.0, 0.5, 1e-4, 0, 0, 1e-4, 0, 1e-6, 0, 0, "
+                              "2.5, 0),"
+                              "(7, 1, 101.0, 1, 1.5, 2.0, 0.5, 1e-4, 0, 0, 1e-4, 0, 1e-6, 0, 1, "
+                              "2.0, 1),"
+                              "(7, 2, 102.0, 2, 0, 0, 0, 0, 0, 0, 0, 0, 0, -1, -1, 0, 0),"
+                              "(8, 0, 200.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1.0, 0);")
+                    .ok());
+    // The version-2 table has no place for the new counters yet.
+    EXPECT_FALSE((*db)->Execute("SELECT n_predicted FROM jobs").ok());
+  }
+  auto store = JobStore::Open(path);
+  ASSERT_TRUE(store.ok()) << store.status();
+  EXPECT_EQ(*(*store)->database()->QueryInt64("PRAGMA user_version"), kStoreSchemaVersion);
+  EXPECT_EQ(kStoreSchemaVersion, 3);
+  absl::StatusOr<JobInfo> done = (*store)->GetJob(7);
+  ASSERT_TRUE(done.ok()) << done.status();
+  EXPECT_EQ(done->state, JobState::kDone);
+  EXPECT_EQ(done->spec.mode, core::EngineMode::kBestMatch);
+  EXPECT_TRUE(done->spec.use_odometry);
+  EXPECT_DOUBLE_EQ(done->created_unix_s, 10.5);
+  ASSERT_TRUE(done->finished_unix_s.has_value());
+  EXPECT_DOUBLE_EQ(*done->finished_unix_s, 20.5);
+  EXPECT_EQ(done->scans_total, 3);
+  EXPECT_EQ(done->scans_done, 3);
+  EXPECT_EQ(done->complete, 1);
+  EXPECT_EQ(done->partial, 1);
+  EXPECT_EQ(done->lost, 1);
+  EXPECT_EQ(done->predicted, 0);
+  EXPECT_EQ(done->ambiguous, 0);
+  absl::StatusOr<std::vector<JobResult>> results = (*store)->ReadResults(7, 0, 10);
+  ASSERT_TRUE(results.ok()) << results.status();
+  ASSERT_EQ(results->size(), 3u);
+  EXPECT_EQ((*results)[0].status, core::PoseStatus::kComplete);
+  EXPECT_DOUBLE_EQ((*results)[0].q, 2.5);
+  EXPECT_EQ((*results)[1].status, core::PoseStatus::kPartial);
+  EXPECT_DOUBLE_EQ((*results)[1].pose.x(), 1.5);
+  EXPECT_TRUE((*results)[1].ambiguous);
+  EXPECT_EQ((*results)[2].status, core::PoseStatus::kLost);
+  // The job that was running continues with the new statuses counted.
+  ASSERT_TRUE((*store)
+                  ->AppendResults(8, {MakeResult(1, core::PoseStatus::kPredicted),
+                                      MakeResult(2, core::PoseStatus::kAmbiguous),
+                                      MakeResult(3, core::PoseStatus::kComplete)})
+                  .ok());
+  absl::StatusOr<JobInfo> running = (*store)->GetJob(8);
+  ASSERT_TRUE(running.ok());
+  EXPECT_EQ(running->scans_done, 4);
+  EXPECT_EQ(running->complete, 2);
+  EXPECT_EQ(running->predicted, 1);
+  EXPECT_EQ(running->ambiguous, 1);
+  // The maps of the file are still there, and reopening does not migrate again.
+  store->reset();
+  auto maps = MapStore::Open(path);
+  ASSERT_TRUE(maps.ok()) << maps.status();
+  EXPECT_TRUE((*maps)->FindMap("lab").ok());
+  EXPECT_TRUE((*maps)->CheckIntegrity().ok());
+  auto again = JobStore::Open(path);
+  ASSERT_TRUE(again.ok()) << again.status();
+  EXPECT_EQ((*again)->GetJob(8)->predicted, 1);
+}
+
+TEST(JobStoreTest, OpeningAtAnOlderVersionForTestingRefusesOutOfRange) {
+  EXPECT_EQ(OpenStoreDatabaseAtVersionForTesting(TempDbPath("x"), kStoreSchemaVersion + 1)
+                .status()
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(OpenStoreDatabaseAtVersionForTesting(TempDbPath("y"), -1).status().code(),
+            absl::StatusCode::kInvalidArgument);
 }
 
 }  // namespace
