@@ -11,6 +11,7 @@ endfunction()
 
 panoloc_add_test(core_test
   SOURCES
+    core/engine_chained_test.cc
     core/engine_test.cc
     core/filters_test.cc
     core/graph_map_test.cc
