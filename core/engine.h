@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/dp_matcher.h"
@@ -163,6 +164,12 @@ struct EngineOptions {
   // it is verified and one outside it is, unambiguously (wheel slip), >= 0; 0 turns it off.
   // 11.34: 99 % of chi^2(3).
   double odometry_gate_chi2 = 11.344866730144373;
+  // ... the gate of that exception, >= 0 (not above odometry_gate_chi2: no exception): a slip
+  // moves the wheels' estimate of the translation, it does not turn a scan round. 100 (10
+  // sigma) admits a metre of slip on a metre's step and keeps out the 180 degree twins of a
+  // corridor (on the Infinite Corridor log, ungated, 8 of the 1940 pairs took a twin against
+  // good odometry).
+  double odometry_slip_chi2 = 100.0;
   // Point-level verification (core/verified_match.h): every hypothesis of the DP, and the
   // prediction of the motion prior, is refined against the reference's points and scored by its
   // inliers and free-space violations; the verified score picks the winner and sets the
@@ -170,6 +177,10 @@ struct EngineOptions {
   // them); scans without points are matched by the DP alone.
   bool verify = true;
   VerificationOptions verification;
+  // kChained with odometry: the verified laser step and the odometry's step are fused by their
+  // information, so that the odometry keeps the pose where the laser binds it weakly (along a
+  // corridor). false: the laser step alone.
+  bool fuse_odometry = true;
 };
 
 absl::Status Validate(const EngineOptions& options);
@@ -194,6 +205,9 @@ struct PoseHypothesis {
   LocalizationStatus status = LocalizationStatus::kFailed;
   double q = 0.0;           // Q_max (5.5)
   double similarity = 0.0;  // Q / min(m, n)
+  // What ranks the hypothesis: the verified point score (core/point_matcher.h) when it was
+  // verified, else q.
+  double score = 0.0;
 };
 
 struct PoseEstimate {
@@ -247,6 +261,15 @@ class Engine {
   // The odometry's displacement since the last scan with its error model, when use_odometry and
   // both odometry poses are known.
   std::optional<PoseWithCovariance> OdometryDelta(const std::optional<Pose2>& odometry) const;
+  // kBestMatch, kMapping, kLocalizeOnly: verifies (and, with VerificationOptions::refine,
+  // refines) each candidate against its node's points; drops those not accepted (with their
+  // entries of the parallel `sources` and `ambiguous`) and sets `score` of the others. False,
+  // changing nothing, when verification is off or the scan has no points.
+  bool VerifyCandidates(const SegmentScan& scan, std::vector<PoseHypothesis>& candidates,
+                        std::vector<const MatchHypothesis*>& sources,
+                        std::vector<bool>& ambiguous);
+  // The point index of a node's scan, built on first use.
+  const PointIndex& NodeIndex(const Node& node);
   std::vector<NodeId> SelectReferences(const std::optional<PoseWithCovariance>& predicted) const;
   // The current pose moved by the odometry since the last scan, when use_odometry and both
   // odometry poses are known.
@@ -276,6 +299,7 @@ class Engine {
   std::optional<SegmentScan> previous_scan_;  // kChained
   PointIndex previous_index_;                 // kChained: the points of previous_scan_
   std::optional<Pose2> last_motion_;          // kChained: the last verified displacement
+  absl::flat_hash_map<NodeId, PointIndex> node_index_;  // NodeIndex's cache
   std::optional<Pose2> last_odometry_;        // odometry of the previous scan
 };
 

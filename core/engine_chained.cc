@@ -7,6 +7,8 @@
 #include <cmath>
 #include <limits>
 
+#include <Eigen/LU>
+
 #include "core/engine.h"
 #include "core/engine_internal.h"
 
@@ -31,6 +33,21 @@ std::optional<MotionPrior> StepPrior(const EngineOptions& o,
   const double s_t = o.motion_sigma_m, s_r = o.motion_sigma_rad;
   return MotionPrior{*last_motion, Eigen::Vector3d(s_t * s_t, s_t * s_t, s_r * s_r).asDiagonal(),
                      0.0};
+}
+
+// The information-weighted combination of two independent estimates of one displacement, the
+// angle difference wrapped.
+PoseWithCovariance FuseStep(const PoseWithCovariance& laser, const PoseWithCovariance& odometry) {
+  const Eigen::Matrix3d laser_info = laser.covariance.inverse();
+  const Eigen::Matrix3d odometry_info = odometry.covariance.inverse();
+  if (!laser_info.allFinite() || !odometry_info.allFinite()) return laser;
+  const Eigen::Matrix3d covariance = (laser_info + odometry_info).inverse();
+  const Eigen::Vector3d d(odometry.pose.x() - laser.pose.x(), odometry.pose.y() - laser.pose.y(),
+                          NormalizeAngle(odometry.pose.phi() - laser.pose.phi()));
+  const Eigen::Vector3d x = covariance * odometry_info * d;
+  if (!x.allFinite() || !covariance.allFinite()) return laser;
+  return {Pose2(laser.pose.x() + x(0), laser.pose.y() + x(1), laser.pose.phi() + x(2)),
+          0.5 * (covariance + covariance.transpose())};
 }
 
 }  // namespace
@@ -125,11 +142,13 @@ absl::StatusOr<PoseEstimate> Engine::ProcessChained(
       verified = VerifyMatch(scan, reference, test_index, reference_index, match, prior,
                              options_.verification, options_.matcher.localization, seeds);
     }
-    if (verified.best() == nullptr && prior.has_value() && prior->gate_chi2 > 0.0) {
+    if (verified.best() == nullptr && prior.has_value() && prior->gate_chi2 > 0.0 &&
+        options_.odometry_slip_chi2 > prior->gate_chi2) {
       // Nothing verified near the odometry: perhaps the wheels slipped. A verified,
-      // unambiguous laser match elsewhere is taken over the odometry.
+      // unambiguous laser match farther away, but within the slip gate, is taken over the
+      // odometry.
       MotionPrior ungated = *prior;
-      ungated.gate_chi2 = 0.0;
+      ungated.gate_chi2 = options_.odometry_slip_chi2;
       VerifiedMatch retry =
           VerifyMatch(scan, reference, test_index, reference_index, match, ungated,
                       options_.verification, options_.matcher.localization);
@@ -140,6 +159,14 @@ absl::StatusOr<PoseEstimate> Engine::ProcessChained(
       step.pose = best->relative.T_ref_test;
       step.covariance =
           best->relative.covariance + ScanNoise(options_, scan, reference, best->pairs);
+      if (odometry.has_value() && options_.fuse_odometry) {
+        // The odometry is an independent measurement of the same step: where the laser binds
+        // the pose weakly (along a corridor) it keeps it (5.1.2 as a prior, fused by
+        // information).
+        const PoseWithCovariance fused = FuseStep({step.pose, step.covariance}, *odometry);
+        step.pose = fused.pose;
+        step.covariance = fused.covariance;
+      }
       step.q = best->q;
       step.ambiguous = verified.ambiguous;
       if (step.status == PoseStatus::kPartial) {

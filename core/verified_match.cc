@@ -74,6 +74,7 @@ absl::Status Validate(const VerificationOptions& o) {
     return absl::InvalidArgumentError("ambiguity_ratio must be in (0, 1]");
   }
   if (absl::Status s = Validate(o.search); !s.ok()) return s;
+  if (o.max_map_candidates < 1) return absl::InvalidArgumentError("max_map_candidates must be >= 1");
   if (o.dp_hypotheses < 1 || !(o.dp_hypothesis_ratio > 0.0 && o.dp_hypothesis_ratio <= 1.0)) {
     return absl::InvalidArgumentError(
         "dp_hypotheses must be >= 1 and dp_hypothesis_ratio in (0, 1]");

@@ -59,6 +59,8 @@ struct VerificationOptions {
   // When the DP's hypotheses and the prior leave the match unverified or ambiguous, seeds from
   // a correlative translation search at the DP's rotations (core/correlative_search.h) are
   // verified too.
+  // The map-based modes verify at most this many of a scan's candidates, the best by Q, >= 1.
+  int max_map_candidates = 10;
   bool correlative_search = true;
   CorrelativeSearchOptions search;
 };
