@@ -8,8 +8,11 @@ add_library(panoloc_hw
   scanner.cc
   scenario.cc
   scene.cc
+  sensor_models.cc
+  sensor_render.cc
   sim_recording.cc
   sim_scanner.cc
+  sim_scenario.cc
 )
 add_library(panoloc::hw ALIAS panoloc_hw)
 target_link_libraries(panoloc_hw PUBLIC panoloc::core ZLIB::ZLIB absl::status absl::statusor

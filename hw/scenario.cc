@@ -6,6 +6,7 @@
 #include <fstream>
 #include <map>
 #include <numbers>
+#include <optional>
 #include <sstream>
 #include <utility>
 
@@ -546,6 +547,147 @@ forward 4
 scan
 )";
 
+// ------------------------------------------------------------------------------------------------
+// Aliasing worlds for the trust tests of the engine: places that look alike, so that a scan
+// matcher without a good prior can be confidently wrong.
+
+// A warehouse aisle system (shelves_drive): a 24 m x 17 m hall with five identical shelf rows,
+// 16 m long and 1 m deep, every 2.5 m (1.5 m aisles), uprights every 2.5 m along both faces, and
+// cross aisles of 4 m at both ends.
+std::string WarehouseWorld() {
+  std::string out =
+      "# Warehouse (aliasing): 24 m x 17 m hall, five identical shelf rows 16 m x 1 m every 2.5 m\n"
+      "# (y = 3, 5.5, 8, 10.5, 13), 1.5 m aisles centred at y = 4.75, 7.25, 9.75, 12.25,\n"
+      "# uprights every 2.5 m on both faces, cross aisles x in [0, 4] and [20, 24].\n"
+      "# Start: 2 4.75 0.\n"
+      "rect concrete  0 0  24 17\n";
+  for (int row = 0; row < 5; ++row) {
+    const double y0 = 3.0 + 2.5 * row;
+    absl::StrAppend(&out, absl::StrFormat("rect wood  4 %.2f  20 %.2f   # shelf row %d\n", y0,
+                                          y0 + 1.0, row + 1));
+    for (int k = 0; k <= 6; ++k) {
+      const double x = 4.0 + 2.5 * k + (k == 6 ? 0.9 : 0.0);  // the last one at the row's end
+      absl::StrAppend(
+          &out, absl::StrFormat("rect paint  %.2f %.2f  %.2f %.2f\n", x, y0 - 0.08, x + 0.1, y0));
+      absl::StrAppend(&out, absl::StrFormat("rect paint  %.2f %.2f  %.2f %.2f\n", x, y0 + 1.0,
+                                            x + 0.1, y0 + 1.08));
+    }
+  }
+  return out;
+}
+
+constexpr char kCorridor40[] =
+    R"(# Featureless corridor (aliasing): 40 m x 2 m, plain painted walls,
+# closed at both ends. Beyond 15 m the PLRF sees no end: only the cross position is determined.
+# Start: 1 1 0.
+rect paint  0 0  40 2
+)";
+
+constexpr char kSymmetricRoom[] =
+    R"(# Symmetric room (aliasing): an empty 8 m x 5 m rectangle with white walls
+# and no door: every scan matches its pose and the pose turned by 180 deg about (4, 2.5).
+# Start: 2 2.5 0.
+rect white  0 0  8 5
+)";
+
+constexpr char kPeopleOffice[] =
+    R"(# Office with people (dynamic obstacles): 12 m x 8 m, desks, cabinets,
+# a meeting table, a door niche; six people walk across and along the drive (they need
+# --people in panoloc-sim; the server's sim: scanner always lets them walk).
+# Start: 2 4 0.
+polyline paint   5.5 8  0 8  0 0  12 0  12 8  6.5 8
+polyline paint   5.5 8  5.5 8.6  6.5 8.6  6.5 8     # door niche
+rect wood        0 0  1.6 0.8                        # desks along the south wall
+rect wood        3 0  4.6 0.8
+rect wood        7 0  8.6 0.8
+rect wood        0 6.8  1.6 8                        # desks along the north wall
+rect wood        8.5 7.2  11 8
+rect wood        11.4 2  12 5                        # cabinets on the east wall
+rect wood        4.5 3.3  7.5 4.7                    # meeting table
+circle concrete  9.5 4  0.25 12                      # round pillar
+rect black       0 3  0.3 5                          # dark notice board
+person  1 1.3  11 1.3  1.2                           # walking along the south desks
+person  3 7  3 1  0.9  0.5 0.3  4.5                  # crossing the drive
+person  8 1.2  8 6.8  1.0  0.5 0.3  4.0              # crossing the drive
+person  10.5 6.5  6.8 6.5  0.7  0.5 0.3  2.0         # along the north side
+person  6 6.1  6 7.6  0.5  0.5 0.3  0.0              # to and from the north desks
+person  11 1  11 7  1.4  0.45 0.3  3.0               # fast, along the east side
+)";
+
+constexpr char kShelvesDrive[] =
+    R"(# Warehouse: along aisle 1, across the rear cross aisle into aisle 3,
+# back along it, across the front into aisle 4 and along it; about 67 m, about 70 scans.
+start 2 4.75 0
+speed 0.5 45
+scan
+scan_interval 2
+forward 20        # along aisle 1 (y = 4.75) into the rear cross aisle
+turn 90
+forward 5         # across to aisle 3 (y = 9.75)
+turn 90
+forward 20        # back along aisle 3
+turn -90
+forward 2.5       # across the front to aisle 4 (y = 12.25)
+turn -90
+forward 20        # along aisle 4
+scan_interval 0
+scan
+)";
+
+constexpr char kCorridor40Drive[] =
+    R"(# Featureless corridor: end to end along the centre line, 38 m.
+start 1 1 0
+speed 0.5 45
+scan
+scan_interval 2
+forward 38
+scan_interval 0
+scan
+)";
+
+constexpr char kSymmetricRoomDrive[] =
+    R"(# Symmetric room: a 4 m x 1 m loop around the centre, a half turn on
+# the spot half way, back to the start; 10 m.
+start 2 2.5 0
+speed 0.4 45
+scan
+scan_interval 1
+forward 4
+turn 90
+forward 1
+turn 90
+forward 4
+turn 180
+turn 180
+turn 90
+forward 1
+turn 90
+scan_interval 0
+scan
+)";
+
+constexpr char kPeopleOfficeDrive[] =
+    R"(# Office with people: a loop around the meeting table and back to the
+# start, through the paths of the people crossing it; about 20 m.
+start 2 4 0
+speed 0.4 45
+scan
+scan_interval 1
+turn -90
+forward 1.8       # to (2, 2.2)
+turn 90
+forward 6.8       # along the south side, to (8.8, 2.2)
+turn 90
+forward 3.4       # between the table and the pillar, to (8.8, 5.6)
+turn 90
+forward 6.8       # along the north side, to (2, 5.6)
+turn 90
+forward 1.6       # back to the start
+turn 90
+scan_interval 0
+scan
+)";
+
 struct Builtin {
   const char* name;
   const char* world;
@@ -578,10 +720,25 @@ constexpr Builtin kBuiltins[] = {
      "T-intersection, approach and right turn, positions p0-p3 (figure 5.1)", 16667.0, 2190.0},
 };
 
+constexpr Builtin kAliasingBuiltins[] = {
+    {"shelves_drive", "warehouse", kShelvesDrive,
+     "warehouse, identical shelf rows every 2.5 m, along and across the aisles, 67 m (aliasing)",
+     50000.0, 1280.0},
+    {"corridor40_drive", "corridor40", kCorridor40Drive,
+     "featureless 40 m x 2 m corridor, closed ends, driven end to end, 38 m (aliasing)", 50000.0,
+     1280.0},
+    {"symmetric_room_drive", "symmetric_room", kSymmetricRoomDrive,
+     "empty symmetric 8 m x 5 m room, a loop with a full turn, 10 m (aliasing)", 50000.0, 1280.0},
+    {"people_office_drive", "people_office", kPeopleOfficeDrive,
+     "office with six people walking by (use --people), loop around the table, 20 m", 50000.0,
+     1280.0},
+};
+
 }  // namespace
 
 std::vector<std::string> BuiltinWorldNames() {
-  return {"laboratory", "elevator_hall", "corridor", "t_intersection"};
+  return {"laboratory", "elevator_hall", "corridor",       "t_intersection",
+          "warehouse",  "corridor40",    "symmetric_room", "people_office"};
 }
 
 absl::StatusOr<std::string> BuiltinWorldText(std::string_view name) {
@@ -589,6 +746,10 @@ absl::StatusOr<std::string> BuiltinWorldText(std::string_view name) {
   if (name == "elevator_hall") return std::string(kElevatorHall);
   if (name == "corridor") return CorridorWorld();
   if (name == "t_intersection") return std::string(kTIntersection);
+  if (name == "warehouse") return WarehouseWorld();
+  if (name == "corridor40") return std::string(kCorridor40);
+  if (name == "symmetric_room") return std::string(kSymmetricRoom);
+  if (name == "people_office") return std::string(kPeopleOffice);
   return absl::NotFoundError(absl::StrCat("unknown built-in world '", std::string(name),
                                           "'; known: ", absl::StrJoin(BuiltinWorldNames(), ", ")));
 }
@@ -599,15 +760,32 @@ std::vector<std::string> BuiltinScenarioNames() {
   return names;
 }
 
+std::vector<std::string> AliasingScenarioNames() {
+  std::vector<std::string> names;
+  for (const Builtin& b : kAliasingBuiltins) names.push_back(b.name);
+  return names;
+}
+
+std::vector<std::string> AllScenarioNames() {
+  std::vector<std::string> names = BuiltinScenarioNames();
+  for (std::string& name : AliasingScenarioNames()) names.push_back(std::move(name));
+  return names;
+}
+
 absl::StatusOr<ScenarioSpec> BuiltinScenario(std::string_view name) {
-  for (const Builtin& b : kBuiltins) {
-    if (name != b.name) continue;
-    absl::StatusOr<std::string> world = BuiltinWorldText(b.world);
-    if (!world.ok()) return world.status();
-    return ScenarioSpec{b.name, b.description, *std::move(world), b.path, b.rate_hz, b.rpm};
-  }
-  return absl::NotFoundError(absl::StrCat("unknown scenario '", std::string(name), "'; known: ",
-                                          absl::StrJoin(BuiltinScenarioNames(), ", ")));
+  auto find = [&](const auto& builtins) -> std::optional<absl::StatusOr<ScenarioSpec>> {
+    for (const Builtin& b : builtins) {
+      if (name != b.name) continue;
+      absl::StatusOr<std::string> world = BuiltinWorldText(b.world);
+      if (!world.ok()) return world.status();
+      return ScenarioSpec{b.name, b.description, *std::move(world), b.path, b.rate_hz, b.rpm};
+    }
+    return std::nullopt;
+  };
+  if (auto found = find(kBuiltins)) return *std::move(found);
+  if (auto found = find(kAliasingBuiltins)) return *std::move(found);
+  return absl::NotFoundError(absl::StrCat("unknown scenario '", std::string(name),
+                                          "'; known: ", absl::StrJoin(AllScenarioNames(), ", ")));
 }
 
 }  // namespace panoloc::hw

@@ -39,12 +39,20 @@ struct ScenarioSpec {
   double mirror_speed_rpm = 1280.0;
 };
 
-// Names of the built-in scenarios, in a fixed order.
+// Names of the built-in scenarios of chapter 7, in a fixed order.
 std::vector<std::string> BuiltinScenarioNames();
-// NotFound for an unknown name (the message lists the known ones).
+// Names of the built-in aliasing scenarios for the engine's trust tests, in a fixed order:
+// "shelves_drive" (repetitive warehouse shelving), "corridor40_drive" (featureless 40 m
+// corridor), "symmetric_room_drive" (empty symmetric room), "people_office_drive" (an office with
+// people walking by; they walk with SimScannerOptions::simulate_people).
+std::vector<std::string> AliasingScenarioNames();
+// BuiltinScenarioNames() followed by AliasingScenarioNames().
+std::vector<std::string> AllScenarioNames();
+// Any of AllScenarioNames(); NotFound for an unknown name (the message lists the known ones).
 absl::StatusOr<ScenarioSpec> BuiltinScenario(std::string_view name);
 
-// The text of the built-in worlds: "laboratory", "elevator_hall", "corridor", "t_intersection".
+// The text of the built-in worlds: "laboratory", "elevator_hall", "corridor", "t_intersection",
+// and the aliasing worlds "warehouse", "corridor40", "symmetric_room", "people_office".
 std::vector<std::string> BuiltinWorldNames();
 absl::StatusOr<std::string> BuiltinWorldText(std::string_view name);
 

@@ -49,11 +49,14 @@ absl::StatusOr<Recording> RecordScenario(const Scene& scene, const Path& path,
 
   Recording rec;
   const PlrfOptions& plrf = scanner_options.plrf;
+  const SensorModel& sensor = scanner_options.sensor;
   const std::string& host = options.host;
   std::vector<CarmenRecord>& out = rec.log.records;
+  if (!sensor.is_plrf) out.push_back(Param("panoloc_sim_sensor", sensor.name, host));
   out.push_back(Param("panoloc_sim_sampling_rate_hz", absl::StrCat(plrf.sampling_rate_hz), host));
   out.push_back(Param("panoloc_sim_mirror_speed_rpm", absl::StrCat(plrf.mirror_speed_rpm), host));
-  out.push_back(Param("panoloc_sim_max_range_m", absl::StrCat(plrf.max_range_m), host));
+  out.push_back(Param("panoloc_sim_max_range_m",
+                      absl::StrCat(sensor.is_plrf ? plrf.max_range_m : sensor.max_range_m), host));
   out.push_back(Param("panoloc_sim_sensor_seed", absl::StrCat(plrf.seed), host));
   out.push_back(Param("panoloc_sim_odometry_seed", absl::StrCat(options.drive.seed), host));
   out.push_back(Param("robot_wheel_base", absl::StrCat(options.drive.wheel_base_m), host));
@@ -84,12 +87,13 @@ absl::StatusOr<Recording> RecordScenario(const Scene& scene, const Path& path,
     LaserRecord laser;
     laser.kind = LaserKind::kRobotLaser1;
     const core::Scan& scan = reading->scan;
-    laser.config.laser_type = kCarmenSimulatedLaser;
+    laser.config.laser_type = sensor.is_plrf ? kCarmenSimulatedLaser : sensor.carmen_laser_type;
     laser.config.start_angle_rad = scan.angle_rad(0);
-    laser.config.field_of_view_rad = 2.0 * std::numbers::pi;
+    laser.config.field_of_view_rad =
+        sensor.is_plrf ? 2.0 * std::numbers::pi : scan.sensor().field_of_view_rad;
     laser.config.angular_resolution_rad = scan.sensor().angular_resolution_rad;
     laser.config.maximum_range_m = scan.sensor().max_range_m;
-    laser.config.accuracy_m = RangeNoiseSigma(plrf, 1.0);
+    laser.config.accuracy_m = sensor.is_plrf ? RangeNoiseSigma(plrf, 1.0) : sensor.range_sigma_m;
     laser.config.remission_mode = kCarmenRemissionDirect;
     laser.remissions.assign(scan.amplitudes().begin(), scan.amplitudes().end());
     laser.scan = scan;

@@ -16,7 +16,9 @@
 namespace panoloc::hw {
 
 struct RecordingOptions {
-  // The scanner model and its configuration; plrf.seed seeds the sensor noise.
+  // The scanner model and its configuration; plrf.seed seeds the sensor noise. With another
+  // sensor model than the PLRF (scanner.sensor) the log's laser lines carry that model's field of
+  // view, CARMEN laser type and accuracy, and a PARAM line panoloc_sim_sensor names it.
   SimScannerOptions scanner;
   // The platform and its odometry errors; drive.seed seeds the odometry noise.
   DifferentialDriveOptions drive;

@@ -7,6 +7,7 @@
 #include <utility>
 
 #include "absl/strings/str_format.h"
+#include "hw/sensor_render.h"
 
 namespace panoloc::hw {
 namespace {
@@ -135,7 +136,10 @@ Sample SampleBeam(const PolygonWorld& world, const PlrfOptions& o, const Eigen::
 
 }  // namespace
 
-absl::Status Validate(const SimScannerOptions& options) { return Validate(options.plrf); }
+absl::Status Validate(const SimScannerOptions& options) {
+  if (absl::Status s = Validate(options.plrf); !s.ok()) return s;
+  return Validate(options.sensor);
+}
 
 SimScanner::SimScanner(Scene scene, Drive drive, SimScannerOptions options, ScannerClock clock)
     : scene_(std::move(scene)),
@@ -153,6 +157,7 @@ absl::Status SimScanner::Open() {
     if (absl::Status s = Validate(p); !s.ok()) return s;
   }
   plrf_ = options_.plrf;
+  model_max_range_m_ = options_.sensor.max_range_m;
   rng_.seed(plrf_.seed);
   sequence_ = 0;
   next_scheduled_ = 0;
@@ -190,6 +195,17 @@ absl::Status SimScanner::Configure(const ScannerConfig& config) {
   absl::MutexLock lock(&mu_);
   if (fault_) return absl::UnavailableError("scanner is down: " + *fault_);
   if (state_ == State::kClosed) return absl::FailedPreconditionError("scanner is not open");
+  if (!options_.sensor.is_plrf) {
+    if (!(config.max_range_m > options_.sensor.min_range_m &&
+          config.max_range_m <= options_.sensor.max_range_m)) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("max_range_m must be in (%g, %g] for the %s", options_.sensor.min_range_m,
+                          options_.sensor.max_range_m, options_.sensor.name));
+    }
+    model_max_range_m_ = config.max_range_m;
+    plrf_.laser_on = config.laser_on;
+    return absl::OkStatus();
+  }
   if (absl::Status s = Validate(config); !s.ok()) return s;
   plrf_.sampling_rate_hz = config.sampling_rate_hz;
   plrf_.mirror_speed_rpm = config.mirror_speed_rpm;
@@ -200,12 +216,22 @@ absl::Status SimScanner::Configure(const ScannerConfig& config) {
 
 ScannerConfig SimScanner::config() const {
   absl::MutexLock lock(&mu_);
+  if (!options_.sensor.is_plrf) {
+    const SensorModel& m = options_.sensor;
+    return ScannerConfig{m.num_samples * m.scan_rate_hz, 60.0 * m.scan_rate_hz, model_max_range_m_,
+                         plrf_.laser_on};
+  }
   return ScannerConfig{plrf_.sampling_rate_hz, plrf_.mirror_speed_rpm, plrf_.max_range_m,
                        plrf_.laser_on};
 }
 
 DeviceInfo SimScanner::device_info() const {
   absl::MutexLock lock(&mu_);
+  if (!options_.sensor.is_plrf) {
+    const SensorModel& m = options_.sensor;
+    return DeviceInfo{"simulated " + m.description, options_.source, m.field_of_view_rad,
+                      static_cast<double>(m.num_samples), model_max_range_m_};
+  }
   return DeviceInfo{"simulated PLRF (AccuRange 4000-LV, chapter 3)", options_.source,
                     kTwoPi - 2.0 * plrf_.rail_shadow_width_rad,
                     NominalSamplesPerRevolution(plrf_.sampling_rate_hz, plrf_.mirror_speed_rpm),
@@ -251,7 +277,7 @@ absl::StatusOr<ScanReading> SimScanner::NextScan(absl::Duration timeout) {
   }
   const double t0 = scheduled ? drive_.scan_times_s()[next_scheduled_] : next_continuous_s_;
   if (options_.real_time) {
-    const double nominal_end = t0 + RevolutionPeriod(plrf_.mirror_speed_rpm);
+    const double nominal_end = t0 + NominalPeriod();
     const absl::Time now = clock_.now();
     if (!wall_origin_) {
       wall_origin_ = now;
@@ -265,7 +291,8 @@ absl::StatusOr<ScanReading> SimScanner::NextScan(absl::Duration timeout) {
     if (due > now) clock_.sleep(due - now);
   }
   double period = 0.0;
-  absl::StatusOr<ScanReading> reading = Render(t0, &period);
+  absl::StatusOr<ScanReading> reading =
+      options_.sensor.is_plrf ? Render(t0, &period) : RenderModel(t0, &period);
   if (!reading.ok()) return reading.status();
   if (scheduled) {
     ++next_scheduled_;
@@ -344,6 +371,29 @@ absl::StatusOr<ScanReading> SimScanner::Render(double t0, double* period_s) {
   absl::StatusOr<core::Scan> scan = core::Scan::CreateUniform(
       sensor, std::move(ranges), start_angle, step_nominal, std::move(amplitudes), t0);
   if (!scan.ok()) return scan.status();
+  ScanReading reading;
+  reading.scan = *std::move(scan);
+  reading.odometry_pose = start.odometry_pose;
+  reading.true_pose = start.true_pose;
+  reading.tv_mps = start.tv_mps;
+  reading.rv_radps = start.rv_radps;
+  return reading;
+}
+
+double SimScanner::NominalPeriod() const {
+  return options_.sensor.is_plrf ? RevolutionPeriod(plrf_.mirror_speed_rpm)
+                                 : 1.0 / options_.sensor.scan_rate_hz;
+}
+
+absl::StatusOr<ScanReading> SimScanner::RenderModel(double t0, double* period_s) {
+  *period_s = NominalPeriod();
+  const bool people = options_.simulate_people && !scene_.people.empty();
+  const PolygonWorld people_world = people ? scene_.At(t0 + 0.5 * *period_s) : PolygonWorld();
+  absl::StatusOr<core::Scan> scan = RenderSensorScan(
+      options_.sensor, people ? people_world : scene_.world, drive_, t0, model_max_range_m_,
+      plrf_.laser_on, plrf_.motion_distortion, rng_, &outcomes_);
+  if (!scan.ok()) return scan.status();
+  const PlatformState start = drive_.StateAt(t0);
   ScanReading reading;
   reading.scan = *std::move(scan);
   reading.odometry_pose = start.odometry_pose;

@@ -14,6 +14,7 @@
 #include "hw/plrf_model.h"
 #include "hw/scanner.h"
 #include "hw/scene.h"
+#include "hw/sensor_models.h"
 
 namespace panoloc::hw {
 
@@ -32,6 +33,11 @@ enum class SampleOutcome : uint8_t {
 struct SimScannerOptions {
   // The device model and its initial configuration (Configure changes rate, rpm, range, laser).
   PlrfOptions plrf;
+  // Which scanner is simulated (sensor_models.h). The default, the PLRF, renders from `plrf`;
+  // any other model renders its own beams, noise and rate (sensor_render.h) and takes only
+  // plrf.laser_on, plrf.motion_distortion and plrf.seed from `plrf`, its maximum range being the
+  // model's until Configure lowers it.
+  SensorModel sensor;
   // Let the scene's people walk; false leaves them out.
   bool simulate_people = true;
   // Pace NextScan so that each scan is returned when its revolution would have ended in wall time;
@@ -54,6 +60,9 @@ absl::Status Validate(const SimScannerOptions& options);
 // encoder. Every scan has all N_nu samples of the revolution (SensorInfo field of view 2 pi);
 // rail shadows, misses and dropouts are "no return" samples at max range with amplitude 0.
 // Deterministic: the same options, scene and drive give the same scans. Thread-safe.
+// With another sensor model than the PLRF (SimScannerOptions::sensor) every scan has the model's
+// beams and SensorInfo, one scan per 1 / scan_rate_hz; Configure then accepts any rate and rpm
+// (the model fixes them), a max range in (0, the model's] and the laser switch.
 class SimScanner final : public Scanner {
  public:
   SimScanner(Scene scene, Drive drive, SimScannerOptions options = {},
@@ -80,6 +89,11 @@ class SimScanner final : public Scanner {
   enum class State { kClosed, kOpen, kStarted };
   absl::StatusOr<ScanReading> Render(double t0_s, double* period_s)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Render for a sensor model other than the PLRF.
+  absl::StatusOr<ScanReading> RenderModel(double t0_s, double* period_s)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Nominal time between scans at the current configuration, seconds.
+  double NominalPeriod() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   const Scene scene_;
   const Drive drive_;
@@ -88,6 +102,8 @@ class SimScanner final : public Scanner {
 
   mutable absl::Mutex mu_;
   PlrfOptions plrf_ ABSL_GUARDED_BY(mu_);
+  // Maximum range of a sensor model other than the PLRF, metres.
+  double model_max_range_m_ ABSL_GUARDED_BY(mu_) = 0.0;
   State state_ ABSL_GUARDED_BY(mu_) = State::kClosed;
   std::optional<std::string> fault_ ABSL_GUARDED_BY(mu_);
   std::mt19937_64 rng_ ABSL_GUARDED_BY(mu_);

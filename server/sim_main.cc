@@ -1,6 +1,7 @@
 // panoloc-sim: simulates a scenario (a built-in one or a world file plus a path file) with the
-// PLRF of chapter 3 on a differential-drive platform (7.1) and writes a CARMEN log plus the
-// ground truth (and odometry) as TUM trajectories "stamp x y z qx qy qz qw".
+// PLRF of chapter 3 or another sensor model (--sensor) on a differential-drive platform (7.1) and
+// writes a CARMEN log plus the ground truth (and odometry) as TUM trajectories
+// "stamp x y z qx qy qz qw".
 #include <cstdio>
 #include <fstream>
 #include <string>
@@ -11,12 +12,15 @@
 #include "absl/strings/str_format.h"
 #include "hw/carmen_log.h"
 #include "hw/scenario.h"
+#include "hw/sensor_models.h"
 #include "hw/sim_recording.h"
+#include "hw/sim_scenario.h"
 
 ABSL_FLAG(std::string, scenario, "", "built-in scenario (see --list)");
 ABSL_FLAG(std::string, world, "", "world file (instead of --scenario; format: hw/README.md)");
 ABSL_FLAG(std::string, path, "", "path file (instead of --scenario)");
-ABSL_FLAG(bool, list, false, "list the built-in scenarios and worlds and exit");
+ABSL_FLAG(bool, list, false, "list the built-in scenarios, worlds and sensors and exit");
+ABSL_FLAG(std::string, sensor, "plrf", "sensor model (see --list): plrf, sick-lms-1deg, ...");
 ABSL_FLAG(std::string, dump_world, "", "write the scenario's world file here and exit");
 ABSL_FLAG(std::string, dump_path, "", "write the scenario's path file here and exit");
 ABSL_FLAG(std::string, out, "", "CARMEN log to write (gzip-compressed when it ends in .gz)");
@@ -25,7 +29,8 @@ ABSL_FLAG(std::string, tum_odom, "", "odometry to write in TUM format (optional)
 ABSL_FLAG(uint64_t, seed, 1, "seed of the sensor noise; the odometry uses seed + 1");
 ABSL_FLAG(double, sampling_rate, 0.0, "samples/s, (0, 50000]; 0 = the scenario's");
 ABSL_FLAG(double, mirror_rpm, 0.0, "mirror speed rpm, [60, 3000]; 0 = the scenario's");
-ABSL_FLAG(double, max_range, 15.0, "maximum range, metres, (0, 15]");
+ABSL_FLAG(double, max_range, 0.0,
+          "maximum range, metres, (0, the sensor's]; 0 = the sensor's (15 for the PLRF)");
 ABSL_FLAG(bool, people, false, "let the world's people walk");
 ABSL_FLAG(bool, motion_distortion, true, "sample each beam at its own time (3.2.6)");
 ABSL_FLAG(bool, raw_reflectivity, false, "skip the host's reflectivity correction (3.2.6)");
@@ -50,10 +55,18 @@ int Run() {
   if (absl::GetFlag(FLAGS_list)) {
     std::printf("scenarios:\n");
     for (const std::string& name : hw::BuiltinScenarioNames()) {
-      std::printf("  %-18s %s\n", name.c_str(), hw::BuiltinScenario(name)->description.c_str());
+      std::printf("  %-20s %s\n", name.c_str(), hw::BuiltinScenario(name)->description.c_str());
+    }
+    std::printf("aliasing scenarios:\n");
+    for (const std::string& name : hw::AliasingScenarioNames()) {
+      std::printf("  %-20s %s\n", name.c_str(), hw::BuiltinScenario(name)->description.c_str());
     }
     std::printf("worlds:\n");
     for (const std::string& name : hw::BuiltinWorldNames()) std::printf("  %s\n", name.c_str());
+    std::printf("sensors:\n");
+    for (const std::string& name : hw::SensorModelNames()) {
+      std::printf("  %-20s %s\n", name.c_str(), hw::FindSensorModel(name)->description.c_str());
+    }
     return 0;
   }
   hw::ScenarioSpec spec;
@@ -91,16 +104,26 @@ int Run() {
   absl::StatusOr<hw::Path> path = hw::ParsePath(spec.path_text);
   if (!path.ok()) return Fail("path: " + std::string(path.status().message()));
 
+  absl::StatusOr<hw::SensorModel> sensor = hw::FindSensorModel(absl::GetFlag(FLAGS_sensor));
+  if (!sensor.ok()) return Fail("--sensor: " + std::string(sensor.status().message()));
   const std::string out = absl::GetFlag(FLAGS_out);
   if (out.empty()) return Fail("--out is required");
   hw::RecordingOptions options;
+  options.scanner = hw::ScannerOptionsFor(spec, *sensor, absl::GetFlag(FLAGS_seed));
   hw::PlrfOptions& plrf = options.scanner.plrf;
   plrf.sampling_rate_hz = absl::GetFlag(FLAGS_sampling_rate) > 0.0
                               ? absl::GetFlag(FLAGS_sampling_rate)
                               : spec.sampling_rate_hz;
   plrf.mirror_speed_rpm = absl::GetFlag(FLAGS_mirror_rpm) > 0.0 ? absl::GetFlag(FLAGS_mirror_rpm)
                                                                 : spec.mirror_speed_rpm;
-  plrf.max_range_m = absl::GetFlag(FLAGS_max_range);
+  if (const double max_range = absl::GetFlag(FLAGS_max_range); max_range != 0.0) {
+    if (!sensor->is_plrf && !(max_range > 0.0 && max_range <= sensor->max_range_m)) {
+      return Fail(absl::StrFormat("--max_range must be in (0, %g] for %s", sensor->max_range_m,
+                                  sensor->name));
+    }
+    plrf.max_range_m = max_range;
+    if (!sensor->is_plrf) options.scanner.sensor.max_range_m = max_range;
+  }
   plrf.seed = absl::GetFlag(FLAGS_seed);
   plrf.motion_distortion = absl::GetFlag(FLAGS_motion_distortion);
   plrf.correct_reflectivity = !absl::GetFlag(FLAGS_raw_reflectivity);
@@ -127,9 +150,9 @@ int Run() {
     if (!WriteText(t, rec->tum_odometry)) return Fail("cannot write " + t);
   }
   const hw::PlatformState last = rec->drive.states().back();
-  std::printf("%s: %d scans, %.1f s, %.2f m driven; wrote %s and %s\n", spec.name.c_str(),
-              rec->num_scans, rec->drive.duration_s(), rec->drive.path_length_m(), out.c_str(),
-              tum.c_str());
+  std::printf("%s (%s): %d scans, %.1f s, %.2f m driven; wrote %s and %s\n", spec.name.c_str(),
+              sensor->name.c_str(), rec->num_scans, rec->drive.duration_s(),
+              rec->drive.path_length_m(), out.c_str(), tum.c_str());
   const panoloc::core::Pose2 odo_error =
       panoloc::core::Pose2::Between(last.true_pose, last.odometry_pose);
   std::printf("final true pose %s, odometry error %s\n", last.true_pose.DebugString().c_str(),

@@ -29,12 +29,14 @@ panoloc_add_test(core_test
 
 panoloc_add_test(hw_test
   SOURCES
+    hw/aliasing_scenario_test.cc
     hw/carmen_log_test.cc
     hw/odometry_interpolation_test.cc
     hw/platform_test.cc
     hw/plrf_model_test.cc
     hw/replay_scanner_test.cc
     hw/scenario_test.cc
+    hw/sensor_models_test.cc
     hw/sim_recording_test.cc
     hw/sim_scanner_test.cc
   LIBS panoloc::hw
