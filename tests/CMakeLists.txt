@@ -11,12 +11,14 @@ endfunction()
 
 panoloc_add_test(core_test
   SOURCES
+    core/correlative_search_test.cc
     core/engine_chained_test.cc
     core/engine_test.cc
     core/filters_test.cc
     core/graph_map_test.cc
     core/line_segment_test.cc
     core/place_signature_test.cc
+    core/point_matcher_test.cc
     core/pose2_test.cc
     core/scan_test.cc
     core/similarity_test.cc
@@ -24,6 +26,7 @@ panoloc_add_test(core_test
     core/relocalization_test.cc
     core/relocalization_testing.cc
     core/segment_extractor_test.cc
+    core/verified_match_test.cc
   LIBS panoloc::core panoloc::hw
 )
 
