@@ -54,7 +54,6 @@ PoseHypothesis MakeHypothesis(const Node& node, const SegmentScan& test, const M
   p.covariance = X.covariance;
   p.status = h.relative.status;
   p.q = h.q;
-  p.score = h.q;
   p.similarity = Normalised(h.q, test.size(), node.scan.size());
   return p;
 }
@@ -210,11 +209,11 @@ std::optional<Eigen::Vector2d> AliasedAlongLine(const std::vector<PoseHypothesis
                                                 const MatcherOptions& mo,
                                                 const Eigen::Vector2d& weak) {
   const PoseHypothesis& c = candidates[chosen];
-  const double best_q = candidates[order.front()].score;
+  const double best_q = candidates[order.front()].q;
   std::vector<Eigen::Vector2d> offsets;
   for (size_t i : order) {
     const PoseHypothesis& h = candidates[i];
-    if (h.score < mo.ambiguity_ratio * best_q) break;
+    if (h.q < mo.ambiguity_ratio * best_q) break;
     if (i == chosen || h.frame != c.frame) continue;
     if (std::abs(NormalizeAngle(h.pose.phi() - c.pose.phi())) > mo.distinct_rotation_rad) continue;
     const Eigen::Vector2d d = h.pose.translation() - c.pose.translation();
@@ -685,7 +684,7 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   std::vector<size_t> order(candidates.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(),
-                   [&](size_t a, size_t b) { return candidates[a].score > candidates[b].score; });
+                   [&](size_t a, size_t b) { return candidates[a].q > candidates[b].q; });
 
   if (order.empty()) {
     estimate.status = PoseStatus::kLost;
@@ -731,12 +730,11 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   // frame the closest to the odometry's prediction (Mahalanobis) or, without odometry, to the
   // last pose wins.
   size_t chosen = order.front();
-  // Verified candidates are ambiguous by their verified scores alone (below).
+  // Verified candidates are ambiguous by the near-equal ones left after verification alone
+  // (below): the DP's flag counted hypotheses the points have ruled out.
   bool is_ambiguous = !verified && ambiguous[chosen];
-  const double ambiguity_ratio =
-      verified ? options_.verification.ambiguity_ratio : mo.ambiguity_ratio;
   for (size_t i : order) {
-    if (candidates[i].score < ambiguity_ratio * candidates[order.front()].score) break;
+    if (candidates[i].q < mo.ambiguity_ratio * candidates[order.front()].q) break;
     if (Distinct(candidates[i], candidates[order.front()], mo)) is_ambiguous = true;
   }
   if (have_pose_ && is_ambiguous) {
@@ -747,7 +745,7 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
                                      .asDiagonal();
     double best_distance = std::numeric_limits<double>::infinity();
     for (size_t i : order) {
-      if (candidates[i].score < ambiguity_ratio * candidates[order.front()].score) break;
+      if (candidates[i].q < mo.ambiguity_ratio * candidates[order.front()].q) break;
       if (candidates[i].frame != frame_) continue;
       const double d = MahalanobisSquared(candidates[i].pose, predicted.value_or(unknown_motion));
       if (d < best_distance) {
@@ -764,7 +762,7 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
     size_t shortest = chosen;
     for (size_t i : order) {
       const PoseHypothesis& h = candidates[i];
-      if (h.score < options_.equal_match_ratio * best.score) break;
+      if (h.q < options_.equal_match_ratio * best.q) break;
       if (h.frame != best.frame || Distinct(h, best, mo)) continue;
       if (best_complete && h.status != LocalizationStatus::kComplete) continue;
       const double size = CovarianceSize(h.covariance);

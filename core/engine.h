@@ -205,9 +205,6 @@ struct PoseHypothesis {
   LocalizationStatus status = LocalizationStatus::kFailed;
   double q = 0.0;           // Q_max (5.5)
   double similarity = 0.0;  // Q / min(m, n)
-  // What ranks the hypothesis: the verified point score (core/point_matcher.h) when it was
-  // verified, else q.
-  double score = 0.0;
 };
 
 struct PoseEstimate {
@@ -261,10 +258,12 @@ class Engine {
   // The odometry's displacement since the last scan with its error model, when use_odometry and
   // both odometry poses are known.
   std::optional<PoseWithCovariance> OdometryDelta(const std::optional<Pose2>& odometry) const;
-  // kBestMatch, kMapping, kLocalizeOnly: verifies (and, with VerificationOptions::refine,
-  // refines) each candidate against its node's points; drops those not accepted (with their
-  // entries of the parallel `sources` and `ambiguous`) and sets `score` of the others. False,
-  // changing nothing, when verification is off or the scan has no points.
+  // kBestMatch, kMapping, kLocalizeOnly: verifies (and, with
+  // VerificationOptions::refine_map_candidates, refines) each candidate against its node's
+  // points and drops those not accepted (with their entries of the parallel `sources` and
+  // `ambiguous`); the others keep their rank by Q, which the choice among equally good matches
+  // of chapter 7 (the shortest chain, 7.2.2) relies on. False, changing nothing, when
+  // verification is off, the scan has no points or a candidate's node has none.
   bool VerifyCandidates(const SegmentScan& scan, std::vector<PoseHypothesis>& candidates,
                         std::vector<const MatchHypothesis*>& sources,
                         std::vector<bool>& ambiguous);

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <vector>
 
 #include <Eigen/LU>
 
@@ -126,9 +127,12 @@ absl::StatusOr<PoseEstimate> Engine::ProcessChained(
   if (use_points && !reference_index.empty()) {
     const MatchResult match = MatchScans(scan, reference, VerifiedMatcherOptions());
     const std::optional<MotionPrior> prior = StepPrior(options_, odometry, last_motion_);
+    // Without odometry the robot may also have stood still (or the last motion is unknown).
+    std::vector<Pose2> standing;
+    if (!odometry.has_value()) standing.push_back(Pose2());
     VerifiedMatch verified =
         VerifyMatch(scan, reference, test_index, reference_index, match, prior,
-                    options_.verification, options_.matcher.localization);
+                    options_.verification, options_.matcher.localization, standing);
     if ((verified.best() == nullptr || verified.ambiguous) &&
         options_.verification.correlative_search) {
       // The DP's translations may be the wrong ones along a weakly bound direction: seeds from
@@ -137,8 +141,9 @@ absl::StatusOr<PoseEstimate> Engine::ProcessChained(
       const std::vector<double> rotations = CandidateRotations(match, prior);
       const Eigen::Vector2d center =
           prior.has_value() ? prior->T_ref_test.translation() : Eigen::Vector2d::Zero();
-      const std::vector<Pose2> seeds = CorrelativeSeeds(scan.points, grid, rotations, center,
-                                                        options_.verification.search);
+      std::vector<Pose2> seeds = CorrelativeSeeds(scan.points, grid, rotations, center,
+                                                  options_.verification.search);
+      seeds.insert(seeds.end(), standing.begin(), standing.end());
       verified = VerifyMatch(scan, reference, test_index, reference_index, match, prior,
                              options_.verification, options_.matcher.localization, seeds);
     }

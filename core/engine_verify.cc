@@ -1,6 +1,7 @@
 // Point-level verification of the candidates of the map-based modes (kBestMatch, kMapping,
-// kLocalizeOnly): each hypothesis of the DP against a node is refined and scored against that
-// node's points (core/point_matcher.h), as kChained does against the previous scan.
+// kLocalizeOnly): each hypothesis of the DP against a node is scored (and, with
+// VerificationOptions::refine_map_candidates, refined) against that node's points
+// (core/point_matcher.h), as kChained does against the previous scan.
 
 #include <algorithm>
 #include <numeric>
@@ -45,15 +46,14 @@ bool Engine::VerifyCandidates(const SegmentScan& scan, std::vector<PoseHypothesi
     const Node& node = *map_.FindNode(h.node);
     const Pose2& seed = sources[i]->relative.T_ref_test;
     const PointMatchResult evidence =
-        vo.refine ? RefineAndVerify(test_index, NodeIndex(node), seed, vo.points)
+        vo.refine_map_candidates ? RefineAndVerify(test_index, NodeIndex(node), seed, vo.points)
                   : Verify(test_index, NodeIndex(node), seed, vo.points);
     const int inliers = evidence.forward.inliers + evidence.backward.inliers;
     if (evidence.InlierFraction() < vo.min_inlier_fraction ||
         evidence.ViolationFraction() > vo.max_violation_fraction || inliers < vo.min_inliers) {
       continue;  // contradicted by the points
     }
-    if (vo.refine) h.pose = node.pose * evidence.T_ref_test;
-    h.score = evidence.score;
+    if (vo.refine_map_candidates) h.pose = node.pose * evidence.T_ref_test;
     kept.push_back(h);
     kept_sources.push_back(sources[i]);
     kept_ambiguous.push_back(ambiguous[i]);

@@ -31,8 +31,10 @@ struct VerificationOptions {
   // A hypothesis is accepted when the inliers are at least this fraction of the visible points
   // (both directions), in [0, 1] ...
   double min_inlier_fraction = 0.5;
-  // ... the violations at most this fraction, in [0, 1] ...
-  double max_violation_fraction = 0.1;
+  // ... the violations at most this fraction, in [0, 1] (people walking by put points of
+  // one scan where the other's beams passed: a correct match in the simulated office with six
+  // people reaches 0.11 to 0.18, wrong ones 0.3 and more) ...
+  double max_violation_fraction = 0.25;
   // ... and at least this many points are inliers, >= 0.
   int min_inliers = 20;
   // Segments pair at the refined pose when their normals differ by at most this (radians, > 0),
@@ -56,11 +58,16 @@ struct VerificationOptions {
   // 90.1 / 68.1 %).
   int dp_hypotheses = 8;
   double dp_hypothesis_ratio = 0.5;
+  // The map-based modes verify at most this many of a scan's candidates, the best by Q, >= 1.
+  int max_map_candidates = 10;
+  // ... and refine them too (true), or keep the DP's pose (false, the default: the relative
+  // localization of (6.12)-(6.18) on a correct P_opt is the more precise estimate, and its
+  // covariance is the one the NEES tests of chapter 7 hold it to; refined poses with it gave a
+  // per-scan NEES of 8 to 11 against a band of 2.3 to 3.8 standing still in the simulator).
+  bool refine_map_candidates = false;
   // When the DP's hypotheses and the prior leave the match unverified or ambiguous, seeds from
   // a correlative translation search at the DP's rotations (core/correlative_search.h) are
   // verified too.
-  // The map-based modes verify at most this many of a scan's candidates, the best by Q, >= 1.
-  int max_map_candidates = 10;
   bool correlative_search = true;
   CorrelativeSearchOptions search;
 };

@@ -112,6 +112,7 @@ panoloc_add_test(load_test
 # panoloc-eval's library: raw odometry chaining, pair scoring, the intel excerpt end to end.
 panoloc_add_test(tools_test
   SOURCES
+    tools/eval_accuracy_test.cc
     tools/eval_args_test.cc
     tools/eval_pairs_test.cc
   LIBS panoloc::tools

@@ -192,7 +192,7 @@ TEST(ChainedEngineOptionsTest, VerificationAndOdometryGateAreValidated) {
   EXPECT_EQ(o.verification.dp_hypothesis_ratio, 0.5);
   EXPECT_EQ(o.verification.ambiguity_ratio, 0.8);
   EXPECT_EQ(o.verification.min_inlier_fraction, 0.5);
-  EXPECT_EQ(o.verification.max_violation_fraction, 0.1);
+  EXPECT_EQ(o.verification.max_violation_fraction, 0.25);
   EXPECT_TRUE(Validate(o).ok());
   EngineOptions bad = o;
   bad.odometry_gate_chi2 = -1.0;
