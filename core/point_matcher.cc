@@ -130,10 +130,36 @@ PointIndex::PointIndex(const ScanPoints& points, const PointMatchOptions& option
     if (!points_.xy[i].allFinite()) continue;
     has_normal_[i] = NeighbourhoodNormal(points_, i, options, normals_[i]) ? 1 : 0;
   }
-  grid_.reserve(n);
-  for (int i = 0; i < n; ++i) {
-    if (!points_.xy[i].allFinite()) continue;
-    grid_[Key(Cell(points_.xy[i].x()), Cell(points_.xy[i].y()))].push_back(i);
+  // The dense grid (counting sort of the points by cell).
+  constexpr int kMaxCells = 1 << 18;
+  Eigen::Vector2d lo(1e300, 1e300), hi(-1e300, -1e300);
+  for (const Eigen::Vector2d& p : points_.xy) {
+    if (!p.allFinite()) continue;
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  if (lo.x() <= hi.x()) {
+    const Eigen::Vector2d extent = hi - lo;
+    while ((extent.x() / cell_m_ + 1.0) * (extent.y() / cell_m_ + 1.0) > kMaxCells) cell_m_ *= 2.0;
+    origin_ = lo;
+    width_ = static_cast<int>(extent.x() / cell_m_) + 1;
+    height_ = static_cast<int>(extent.y() / cell_m_) + 1;
+    cell_start_.assign(static_cast<size_t>(width_) * height_ + 1, 0);
+    std::vector<int> cell_of(n, -1);
+    for (int i = 0; i < n; ++i) {
+      if (!points_.xy[i].allFinite()) continue;
+      const Eigen::Vector2d c = (points_.xy[i] - origin_) / cell_m_;
+      const int cx = std::min(width_ - 1, static_cast<int>(c.x()));
+      const int cy = std::min(height_ - 1, static_cast<int>(c.y()));
+      cell_of[i] = cy * width_ + cx;
+      ++cell_start_[cell_of[i] + 1];
+    }
+    for (size_t c = 1; c < cell_start_.size(); ++c) cell_start_[c] += cell_start_[c - 1];
+    cell_points_.resize(cell_start_.back());
+    std::vector<int> fill(cell_start_.begin(), cell_start_.end() - 1);
+    for (int i = 0; i < n; ++i) {
+      if (cell_of[i] >= 0) cell_points_[fill[cell_of[i]]++] = i;
+    }
   }
   step_rad_ = points_.angular_resolution_rad;
   if (!(step_rad_ > 0.0) && n > 1) {
@@ -141,27 +167,27 @@ PointIndex::PointIndex(const ScanPoints& points, const PointMatchOptions& option
   }
 }
 
-int PointIndex::Cell(double v) const {
-  const double c = std::floor(v / cell_m_);
-  return static_cast<int>(std::clamp(c, -1e9, 1e9));
-}
-
 int PointIndex::Nearest(const Eigen::Vector2d& p, double radius_m) const {
-  if (grid_.empty() || !p.allFinite()) return -1;
-  const int cx = Cell(p.x()), cy = Cell(p.y());
-  const int reach = static_cast<int>(std::ceil(radius_m / cell_m_));
+  if (cell_points_.empty() || !p.allFinite()) return -1;
+  const Eigen::Vector2d c = (p - origin_) / cell_m_;
+  const double r = radius_m / cell_m_;
+  if (c.x() + r < 0.0 || c.y() + r < 0.0 || c.x() - r >= width_ || c.y() - r >= height_) {
+    return -1;
+  }
+  const int x0 = std::max(0, static_cast<int>(std::floor(c.x() - r)));
+  const int x1 = std::min(width_ - 1, static_cast<int>(std::floor(c.x() + r)));
+  const int y0 = std::max(0, static_cast<int>(std::floor(c.y() - r)));
+  const int y1 = std::min(height_ - 1, static_cast<int>(std::floor(c.y() + r)));
   double best = radius_m * radius_m;
   int best_i = -1;
-  for (int dx = -reach; dx <= reach; ++dx) {
-    for (int dy = -reach; dy <= reach; ++dy) {
-      const auto it = grid_.find(Key(cx + dx, cy + dy));
-      if (it == grid_.end()) continue;
-      for (int i : it->second) {
-        const double d2 = (points_.xy[i] - p).squaredNorm();
-        if (d2 <= best) {
-          best = d2;
-          best_i = i;
-        }
+  for (int y = y0; y <= y1; ++y) {
+    const int row = y * width_;
+    for (int k = cell_start_[row + x0]; k < cell_start_[row + x1 + 1]; ++k) {
+      const int i = cell_points_[k];
+      const double d2 = (points_.xy[i] - p).squaredNorm();
+      if (d2 <= best) {
+        best = d2;
+        best_i = i;
       }
     }
   }

@@ -7,7 +7,6 @@
 
 #include <Eigen/Core>
 
-#include "absl/container/flat_hash_map.h"
 #include "absl/status/status.h"
 #include "core/pose2.h"
 #include "core/scan_points.h"
@@ -33,7 +32,7 @@ namespace panoloc::core {
 
 struct PointMatchOptions {
   // At most this many test points take part in the refinement (evenly subsampled), >= 10.
-  int max_points = 400;
+  int max_points = 250;
   // Gauss-Newton iterations, >= 1.
   int max_iterations = 20;
   // The correspondence gate starts at this distance, metres (> 0) ...
@@ -85,14 +84,16 @@ class PointIndex {
   double BeamRange(double bearing_rad) const;
 
  private:
-  static int64_t Key(int cx, int cy) { return (static_cast<int64_t>(cx) << 32) ^ (cy & 0xffffffff); }
-  int Cell(double v) const;
-
   ScanPoints points_;
   std::vector<Eigen::Vector2d> normals_;
   std::vector<uint8_t> has_normal_;
+  // A dense grid over the points' bounding box: cell c holds points cell_points_[cell_start_[c]
+  // .. cell_start_[c + 1]); the cell grows for wide outdoor scans so that the grid stays small.
   double cell_m_ = 0.25;
-  absl::flat_hash_map<int64_t, std::vector<int>> grid_;
+  Eigen::Vector2d origin_ = Eigen::Vector2d::Zero();
+  int width_ = 0, height_ = 0;
+  std::vector<int> cell_start_;
+  std::vector<int> cell_points_;
   double step_rad_ = 0.0;  // angular step for BeamRange
 };
 

@@ -161,6 +161,13 @@ VerifiedMatch VerifyMatch(const SegmentScan& test, const SegmentScan& ref,
   const double same_m = 0.25 * o.distinct_translation_m;
   const double same_rad = 0.25 * o.distinct_rotation_rad;
   for (const Seed& seed : seeds) {
+    // A seed where a refinement has already converged would converge there again.
+    if (std::any_of(out.hypotheses.begin(), out.hypotheses.end(),
+                    [&](const VerifiedHypothesis& h) {
+                      return Near(h.evidence.T_ref_test, seed.pose, same_m, same_rad);
+                    })) {
+      continue;
+    }
     PointMatchResult evidence = o.refine ? RefineAndVerify(test_index, ref_index, seed.pose, o.points)
                                          : Verify(test_index, ref_index, seed.pose, o.points);
     auto same = std::find_if(out.hypotheses.begin(), out.hypotheses.end(),

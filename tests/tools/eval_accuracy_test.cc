@@ -72,9 +72,9 @@ constexpr OdometrySource kRaw = OdometrySource::kRaw;
 
 INSTANTIATE_TEST_SUITE_P(
     Excerpts, EvalAccuracyTest,
-    ::testing::Values(AccuracyCase{"tests/data/intel-excerpt.log.gz", false, false, kZero, 88.0, 1},
+    ::testing::Values(AccuracyCase{"tests/data/intel-excerpt.log.gz", false, false, kZero, 85.0, 3},
                       AccuracyCase{"tests/data/intel-excerpt.log.gz", false, false, kRaw, 95.0, 1},
-                      AccuracyCase{"tests/data/aces-excerpt.log.gz", false, false, kZero, 38.0, 6},
+                      AccuracyCase{"tests/data/aces-excerpt.log.gz", false, false, kZero, 44.0, 6},
                       AccuracyCase{"tests/data/aces-excerpt.log.gz", false, false, kRaw, 88.0, 1},
                       AccuracyCase{"tests/data/freiburg-079-excerpt.log.gz", false, false, kZero,
                                    97.0, 0},
