@@ -8,6 +8,8 @@
 #include "hw/platform.h"
 #include "hw/replay_scanner.h"
 #include "hw/scenario.h"
+#include "hw/sensor_models.h"
+#include "hw/sim_scenario.h"
 #include "hw/sim_scanner.h"
 
 namespace panoloc::server {
@@ -16,7 +18,17 @@ absl::StatusOr<std::unique_ptr<hw::Scanner>> MakeScanner(const std::string& spec
                                                          const ScannerSpecOptions& options) {
   if (spec == "none") return std::unique_ptr<hw::Scanner>();
   if (absl::StartsWith(spec, "sim:")) {
-    const std::string name = spec.substr(4);
+    // sim:SCENARIO or sim:SCENARIO@SENSOR (a model of hw/sensor_models.h; default the PLRF).
+    std::string name = spec.substr(4);
+    std::string sensor_name = "plrf";
+    if (const size_t at = name.find('@'); at != std::string::npos) {
+      sensor_name = name.substr(at + 1);
+      name.resize(at);
+    }
+    absl::StatusOr<hw::SensorModel> sensor = hw::FindSensorModel(sensor_name);
+    if (!sensor.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat("scanner: ", sensor.status().message()));
+    }
     absl::StatusOr<hw::ScenarioSpec> scenario = hw::BuiltinScenario(name);
     if (!scenario.ok()) return scenario.status();
     absl::StatusOr<hw::Scene> scene = hw::ParseWorld(scenario->world_text);
@@ -25,11 +37,9 @@ absl::StatusOr<std::unique_ptr<hw::Scanner>> MakeScanner(const std::string& spec
     if (!path.ok()) return path.status();
     absl::StatusOr<hw::Drive> drive = hw::SimulateDrive(*path, hw::DifferentialDriveOptions{});
     if (!drive.ok()) return drive.status();
-    hw::SimScannerOptions sim;
-    sim.plrf.sampling_rate_hz = scenario->sampling_rate_hz;
-    sim.plrf.mirror_speed_rpm = scenario->mirror_speed_rpm;
+    hw::SimScannerOptions sim =
+        hw::ScannerOptionsFor(*scenario, *sensor, hw::PlrfOptions{}.seed);
     sim.real_time = options.real_time;
-    sim.source = name;
     if (absl::Status s = hw::Validate(sim); !s.ok()) return s;
     return std::unique_ptr<hw::Scanner>(
         new hw::SimScanner(std::move(*scene), std::move(*drive), sim));
@@ -43,7 +53,7 @@ absl::StatusOr<std::unique_ptr<hw::Scanner>> MakeScanner(const std::string& spec
     return std::unique_ptr<hw::Scanner>(new hw::ReplayScanner(replay));
   }
   return absl::InvalidArgumentError(
-      absl::StrCat("scanner: '", spec, "' is not none, sim:SCENARIO or replay:FILE"));
+      absl::StrCat("scanner: '", spec, "' is not none, sim:SCENARIO[@SENSOR] or replay:FILE"));
 }
 
 absl::StatusOr<core::EngineMode> ParseModeName(std::string_view name) {

@@ -22,7 +22,8 @@ struct ScannerSpecOptions {
   bool replay_loop = false;
 };
 
-// "none" (null scanner), "sim:SCENARIO" (a built-in scenario of hw/scenario.h), "replay:FILE" (a
+// "none" (null scanner), "sim:SCENARIO[@SENSOR]" (a built-in scenario of hw/scenario.h, seen by
+// a sensor model of hw/sensor_models.h, default the PLRF), "replay:FILE" (a
 // CARMEN log). InvalidArgument naming "scanner" for anything else, NotFound for an unknown
 // scenario.
 absl::StatusOr<std::unique_ptr<hw::Scanner>> MakeScanner(const std::string& spec,

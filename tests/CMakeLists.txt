@@ -25,6 +25,7 @@ panoloc_add_test(core_test
     core/relative_localization_test.cc
     core/relocalization_test.cc
     core/relocalization_testing.cc
+    core/render_testing.cc
     core/segment_extractor_test.cc
     core/verified_match_test.cc
   LIBS panoloc::core panoloc::hw

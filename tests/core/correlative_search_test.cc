@@ -14,6 +14,7 @@
 #include "core/scan_points.h"
 #include "core/segment_extractor.h"
 #include "hw/polygon_world.h"
+#include "tests/core/render_testing.h"
 
 namespace panoloc::core {
 namespace {
@@ -24,34 +25,14 @@ constexpr double kSeedTransTolM = 0.15;  // the brief: a seed within 15 cm of th
 // A test point on a reference point scores about 1 (the smoothing's peak, up to the cell).
 constexpr double kMinOccupancyOnPoint = 0.5;
 
-struct SensorCase {
-  std::string name;
-  hw::RenderOptions render;
-};
-
-// A SICK-like 180 degree scanner: 181 beams at 1 degree, 30 m, 1 cm noise. RenderScan sets the
-// SensorInfo from these (field of view pi, angular resolution pi / 180, max range 30 m).
-SensorCase Sick180() {
-  SensorCase c{"Sick180", {}};
-  c.render.num_samples = 181;
-  c.render.start_angle_rad = -kPi / 2.0;
-  c.render.field_of_view_rad = kPi;
-  c.render.max_range_m = 30.0;
-  c.render.range_noise_sigma_m = 0.01;
-  return c;
-}
-
-// The panoramic PLRF of chapter 3 with 456 samples (RenderScan's defaults).
-SensorCase Plrf456() { return {"Plrf456", {}}; }
+using testing::Plrf456;
+using testing::RenderSegments;
+using testing::SensorCase;
+using testing::Sick180;
 
 ScanPoints RenderPoints(const hw::PolygonWorld& world, const Pose2& T_world_sensor,
                         const hw::RenderOptions& render, uint64_t seed) {
-  std::mt19937_64 rng(seed);
-  absl::StatusOr<Scan> scan = hw::RenderScan(world, T_world_sensor, render, rng);
-  EXPECT_TRUE(scan.ok()) << scan.status();
-  absl::StatusOr<SegmentScan> segments = ExtractSegments(*scan);
-  EXPECT_TRUE(segments.ok()) << segments.status();
-  return segments->points;
+  return RenderSegments(world, T_world_sensor, render, seed).points;
 }
 
 struct PosePair {

@@ -14,6 +14,7 @@
 #include "core/engine.h"
 #include "core/segment_extractor.h"
 #include "hw/polygon_world.h"
+#include "tests/core/render_testing.h"
 
 namespace panoloc::core {
 namespace {
@@ -24,15 +25,7 @@ constexpr uint64_t kSeed = 11;
 constexpr double kDriveToleranceM = 0.04;
 constexpr double kDriveToleranceRad = 0.6 * kDeg;
 
-hw::RenderOptions Sick180() {
-  hw::RenderOptions o;
-  o.num_samples = 181;
-  o.start_angle_rad = -std::numbers::pi / 2.0;
-  o.field_of_view_rad = std::numbers::pi;
-  o.max_range_m = 30.0;
-  o.range_noise_sigma_m = 0.01;
-  return o;
-}
+hw::RenderOptions Sick180() { return testing::Sick180().render; }
 
 class ChainedEngineTest : public ::testing::Test {
  protected:

@@ -15,6 +15,7 @@
 #include "core/scan_points.h"
 #include "core/segment_extractor.h"
 #include "hw/polygon_world.h"
+#include "tests/core/render_testing.h"
 
 namespace panoloc::core {
 namespace {
@@ -29,36 +30,11 @@ constexpr double kMaxViolationFractionAtTruth = 0.03;
 // visible points, in absolute terms.
 constexpr double kMinExtraViolationFraction = 0.05;
 
-// A sensor configuration of the tests.
-struct SensorCase {
-  std::string name;
-  hw::RenderOptions render;
-};
+using testing::Plrf456;
+using testing::RenderSegments;
+using testing::SensorCase;
+using testing::Sick180;
 
-// A SICK-like 180 degree scanner: 181 beams at 1 degree, 30 m, 1 cm noise. RenderScan sets the
-// SensorInfo from these (field of view pi, angular resolution pi / 180, max range 30 m).
-SensorCase Sick180() {
-  SensorCase c{"Sick180", {}};
-  c.render.num_samples = 181;
-  c.render.start_angle_rad = -kPi / 2.0;
-  c.render.field_of_view_rad = kPi;
-  c.render.max_range_m = 30.0;
-  c.render.range_noise_sigma_m = 0.01;
-  return c;
-}
-
-// The panoramic PLRF of chapter 3 with 456 samples (RenderScan's defaults).
-SensorCase Plrf456() { return {"Plrf456", {}}; }
-
-SegmentScan RenderSegments(const hw::PolygonWorld& world, const Pose2& T_world_sensor,
-                           const hw::RenderOptions& render, uint64_t seed) {
-  std::mt19937_64 rng(seed);
-  absl::StatusOr<Scan> scan = hw::RenderScan(world, T_world_sensor, render, rng);
-  EXPECT_TRUE(scan.ok()) << scan.status();
-  absl::StatusOr<SegmentScan> segments = ExtractSegments(*scan);
-  EXPECT_TRUE(segments.ok()) << segments.status();
-  return *std::move(segments);
-}
 
 // A reference and a test pose in the free space of the furnished room (x 2..6, y 2.5..4).
 struct PosePair {

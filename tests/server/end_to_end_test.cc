@@ -119,6 +119,29 @@ TEST(EndToEndTest, StreamsPosesFromTheSimulatedPipeline) {
   backend->Stop();
 }
 
+// sim:SCENARIO@SENSOR renders the scenario with that sensor model; an unknown model is refused
+// with InvalidArgument naming it.
+TEST(MakeScannerTest, SimulatorTakesASensorModel) {
+  ScannerSpecOptions options;
+  options.real_time = false;
+  absl::StatusOr<std::unique_ptr<hw::Scanner>> sick =
+      MakeScanner("sim:lab_c_drive@sick-lms-1deg", options);
+  ASSERT_TRUE(sick.ok()) << sick.status();
+  ASSERT_TRUE((*sick)->Open().ok());
+  ASSERT_TRUE((*sick)->Start().ok());
+  absl::StatusOr<hw::ScanReading> reading = (*sick)->NextScan(absl::Seconds(10));
+  ASSERT_TRUE(reading.ok()) << reading.status();
+  EXPECT_EQ(reading->scan.size(), 181);
+  EXPECT_NEAR(reading->scan.sensor().field_of_view_rad, 3.141592653589793, 1e-9);
+  EXPECT_FALSE(reading->scan.IsPanoramic());
+
+  absl::StatusOr<std::unique_ptr<hw::Scanner>> unknown =
+      MakeScanner("sim:lab_c_drive@no-such-lidar", options);
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_EQ(unknown.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(unknown.status().message()), HasSubstr("no-such-lidar"));
+}
+
 // A replayed CARMEN log (a 180 degree SICK) in MAPPING: the live engine adapts its thresholds
 // to the narrow sensor (CoreBackendOptions::adapt_to_sensor), as batch jobs do, so the real
 // Intel excerpt maps with most scans localized (measured: 51 of 60 complete, 14 frames; with
