@@ -101,7 +101,7 @@ INSTANTIATE_TEST_SUITE_P(
         AccuracyCase{"freiburg-079-corrected.log.gz", true, true, kRaw, 98.0, 3},
         AccuracyCase{"infinite-corridor-corrected.log.gz", true, true, kZero, 79.5, 60},
         AccuracyCase{"infinite-corridor-corrected.log.gz", true, true, kRaw, 94.0, 5},
-        AccuracyCase{"freiburg-campus-corrected.log.gz", true, true, kZero, 62.5, 22},
+        AccuracyCase{"freiburg-campus-corrected.log.gz", true, true, kZero, 63.5, 28},
         AccuracyCase{"freiburg-campus-corrected.log.gz", true, true, kRaw, 85.5, 16}));
 
 }  // namespace
