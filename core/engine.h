@@ -173,8 +173,10 @@ struct EngineOptions {
   // Point-level verification (core/verified_match.h): every hypothesis of the DP, and the
   // prediction of the motion prior, is refined against the reference's points and scored by its
   // inliers and free-space violations; the verified score picks the winner and sets the
-  // ambiguity flag. kChained only so far. Needs SegmentScan::points (ExtractSegments fills
-  // them); scans without points are matched by the DP alone.
+  // ambiguity flag (kChained). The map-based modes drop the candidates the points contradict
+  // and keep the DP's pose and rank (VerificationOptions::refine_map_candidates). Needs
+  // SegmentScan::points (ExtractSegments fills them); scans or nodes without points are matched
+  // by the DP alone.
   bool verify = true;
   VerificationOptions verification;
   // kChained with odometry: the verified laser step and the odometry's step are fused by their
