@@ -26,6 +26,7 @@ constexpr double kSeedTransTolM = 0.15;  // the brief: a seed within 15 cm of th
 constexpr double kMinOccupancyOnPoint = 0.5;
 
 using testing::Plrf456;
+using testing::PosePair;
 using testing::RenderSegments;
 using testing::SensorCase;
 using testing::Sick180;
@@ -34,12 +35,6 @@ ScanPoints RenderPoints(const hw::PolygonWorld& world, const Pose2& T_world_sens
                         const hw::RenderOptions& render, uint64_t seed) {
   return RenderSegments(world, T_world_sensor, render, seed).points;
 }
-
-struct PosePair {
-  Pose2 T_world_ref;
-  Pose2 T_world_test;
-  uint64_t seed;
-};
 
 // Translations of up to about 1 m, inside the default 2 m window around the reference sensor.
 std::vector<PosePair> FurnishedRoomPairs() {

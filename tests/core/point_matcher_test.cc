@@ -31,18 +31,13 @@ constexpr double kMaxViolationFractionAtTruth = 0.03;
 constexpr double kMinExtraViolationFraction = 0.05;
 
 using testing::Plrf456;
+using testing::PosePair;
 using testing::RenderSegments;
 using testing::SensorCase;
 using testing::Sick180;
 
 
-// A reference and a test pose in the free space of the furnished room (x 2..6, y 2.5..4).
-struct PosePair {
-  Pose2 T_world_ref;
-  Pose2 T_world_test;
-  uint64_t seed;
-};
-
+// Reference and test poses in the free space of the furnished room (x 2..6, y 2.5..4).
 std::vector<PosePair> FurnishedRoomPairs() {
   return {
       {Pose2(3.0, 3.0, 0.1), Pose2(3.5, 3.2, 0.25), 11},

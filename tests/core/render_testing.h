@@ -25,6 +25,13 @@ SensorCase Sick180();
 // The panoramic PLRF of chapter 3 with 456 samples (RenderScan's defaults).
 SensorCase Plrf456();
 
+// A reference and a test pose in a world, and the seed of the test scan's noise.
+struct PosePair {
+  Pose2 T_world_ref;
+  Pose2 T_world_test;
+  uint64_t seed;
+};
+
 // The scan of `world` from `T_world_sensor` with its own seeded noise, segmented by
 // ExtractSegments (which fills SegmentScan::points); a test failure if either fails.
 SegmentScan RenderSegments(const hw::PolygonWorld& world, const Pose2& T_world_sensor,

@@ -32,6 +32,7 @@ constexpr double kMinPairedFractionAtTruth = 0.6;
 constexpr double kOdometryGateChi2 = 11.344866730144373;  // 99 % of chi^2(3)
 
 using testing::Plrf456;
+using testing::PosePair;
 using testing::RenderSegments;
 using testing::SensorCase;
 using testing::Sick180;
@@ -76,12 +77,6 @@ struct Matching {
 
   EngineOptions engine;
   MatcherOptions matcher;
-};
-
-struct PosePair {
-  Pose2 T_world_ref;
-  Pose2 T_world_test;
-  uint64_t seed;
 };
 
 std::vector<PosePair> FurnishedRoomPairs() {
