@@ -38,7 +38,7 @@ absl::StatusOr<PairsCommand> ParsePairsCommand(const std::vector<std::string>& a
       command.json = !value.has_value() || *value == "true";
       continue;
     }
-    if (name != "odometry" && name != "mode" && name != "max_scans") {
+    if (name != "odometry" && name != "mode" && name != "max_scans" && name != "pairs_out") {
       return absl::InvalidArgumentError(absl::StrCat("unknown flag ", arg));
     }
     if (!value.has_value()) {
@@ -55,6 +55,9 @@ absl::StatusOr<PairsCommand> ParsePairsCommand(const std::vector<std::string>& a
       absl::StatusOr<core::EngineMode> mode = ParseEvalMode(*value);
       if (!mode.ok()) return mode.status();
       command.options.mode = *mode;
+    } else if (name == "pairs_out") {
+      if (value->empty()) return absl::InvalidArgumentError("--pairs_out needs a file name");
+      command.pairs_out = *value;
     } else {
       int n = 0;
       if (!absl::SimpleAtoi(*value, &n) || n < 0) {
@@ -72,13 +75,15 @@ absl::StatusOr<PairsCommand> ParsePairsCommand(const std::vector<std::string>& a
 std::string EvalUsage() {
   return "usage: panoloc-eval pairs LOG [--odometry zero|raw|reference]\n"
          "                    [--mode chained|best-match|mapping] [--max_scans N] [--json]\n"
+         "                    [--pairs_out FILE]\n"
          "Runs the engine over the laser scans of a CARMEN log (plain or gzip) and scores the\n"
          "displacement between consecutive scans against the log's poses (the reference), at\n"
          "10 cm / 3 deg and 5 cm / 2 deg. --odometry: what the engine gets as odometry (default\n"
          "zero: none; raw: the log's chained raw odometry increments; reference: the reference\n"
          "poses, an upper bound). --mode: default chained. --max_scans: the first N scans only\n"
-         "(default 0 = all). --json: one JSON object. Exit status 0, 2 for bad arguments or\n"
-         "input, 1 for an engine error.\n";
+         "(default 0 = all). --json: one JSON object. --pairs_out: a tab-separated table of\n"
+         "every pair (status, errors, reference, estimated and odometry displacement). Exit\n"
+         "status 0, 2 for bad arguments or input, 1 for an engine error.\n";
 }
 
 }  // namespace panoloc::tools

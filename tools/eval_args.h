@@ -15,10 +15,11 @@ struct PairsCommand {
   std::string log;  // the CARMEN log to read
   PairsOptions options;
   bool json = false;  // one JSON object instead of the readable summary
+  std::string pairs_out;  // when not empty: the per-pair table is written to this file
 };
 
 // Parses the arguments after "pairs": exactly one LOG and the flags --odometry zero|raw|reference,
-// --mode chained|best-match|mapping, --max_scans N (N >= 0) and --json, in any order. A flag's
+// --mode chained|best-match|mapping, --max_scans N (N >= 0), --pairs_out FILE and --json, in any order. A flag's
 // value may follow it or be joined with '='; hyphens and underscores are interchangeable in flag
 // names (--max-scans). InvalidArgument naming the flag for an unknown flag, a missing or bad
 // value, and for a missing or second LOG.

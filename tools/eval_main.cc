@@ -39,6 +39,19 @@ int RunPairs(const std::vector<std::string>& args) {
     const int code = absl::IsInvalidArgument(report.status()) ? kExitBadInput : kExitEngineError;
     return Fail(code, report.status());
   }
+  if (!command->pairs_out.empty()) {
+    std::FILE* f = std::fopen(command->pairs_out.c_str(), "w");
+    if (f == nullptr) {
+      return Fail(kExitBadInput, absl::InvalidArgumentError(
+                                     "--pairs_out: cannot open " + command->pairs_out));
+    }
+    const std::string table = panoloc::tools::FormatPairsTable(*report);
+    const bool written = std::fwrite(table.data(), 1, table.size(), f) == table.size();
+    if (std::fclose(f) != 0 || !written) {
+      return Fail(kExitBadInput, absl::DataLossError("--pairs_out: cannot write " +
+                                                     command->pairs_out));
+    }
+  }
   if (command->json) {
     std::printf("%s\n", panoloc::tools::FormatPairsReportJson(*report, command->log).c_str());
   } else {

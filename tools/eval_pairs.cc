@@ -244,6 +244,11 @@ PairsScore ScorePairs(const std::vector<core::Pose2>& reference,
   for (size_t k = 0; k + 1 < estimates.size(); ++k) {
     const ScanEstimate& a = estimates[k];
     const ScanEstimate& b = estimates[k + 1];
+    PairRow& row = score.rows.emplace_back();
+    row.k = static_cast<int>(k);
+    row.status = b.status;
+    row.ambiguous = b.ambiguous;
+    row.reference = core::Pose2::Between(reference[k], reference[k + 1]);
     if (a.status == core::PoseStatus::kLost || b.status == core::PoseStatus::kLost ||
         a.frame == core::kNoFrame || b.frame == core::kNoFrame) {
       ++score.lost_pairs;
@@ -255,8 +260,10 @@ PairsScore ScorePairs(const std::vector<core::Pose2>& reference,
       accuracy.AddFailure();
       continue;
     }
-    const PairError e = DisplacementError(core::Pose2::Between(reference[k], reference[k + 1]),
-                                          core::Pose2::Between(a.pose, b.pose));
+    row.scored = true;
+    row.estimate = core::Pose2::Between(a.pose, b.pose);
+    const PairError e = DisplacementError(row.reference, row.estimate);
+    row.error = e;
     accuracy.Add(e);
     if (b.status == core::PoseStatus::kComplete && !b.ambiguous &&
         (e.translation_m > kConfidentWrongM || e.rotation_rad > kConfidentWrongRad)) {
@@ -301,6 +308,7 @@ absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsO
   report.pairs_without_odometry =
       static_cast<int>(std::count(raw.has_odometry.begin(), raw.has_odometry.end(), false));
   report.odometry_alone = ScoreIncrements(reference, raw.increments);
+  report.odometry_increments = raw.increments;
 
   core::EngineOptions engine_options =
       core::EngineOptionsForSensor(keyframes.front()->scan.sensor(), options.mode);
@@ -400,6 +408,33 @@ std::string FormatPairsReportJson(const PairsReport& report, std::string_view lo
   absl::StrAppend(&out, AccuracyJson(report.odometry_alone, "odometry"), ", ");
   absl::StrAppendFormat(&out, "\"wall_time_s\": %.3f, \"scans_per_s\": %.2f}", report.wall_time_s,
                         report.scans_per_s);
+  return out;
+}
+
+std::string FormatPairsTable(const PairsReport& report) {
+  std::string out =
+      "k\tstatus\tambiguous\tscored\terror_m\terror_deg\tref_x\tref_y\tref_phi_deg\t"
+      "est_x\test_y\test_phi_deg\todom_x\todom_y\todom_phi_deg\n";
+  for (const PairRow& row : report.engine.rows) {
+    absl::StrAppendFormat(&out, "%d\t%s\t%d\t%d\t%.4f\t%.3f\t%.4f\t%.4f\t%.3f\t", row.k,
+                          core::PoseStatusName(row.status), row.ambiguous ? 1 : 0,
+                          row.scored ? 1 : 0, row.error.translation_m,
+                          row.error.rotation_rad * kRadToDeg, row.reference.x(), row.reference.y(),
+                          row.reference.phi() * kRadToDeg);
+    if (row.scored) {
+      absl::StrAppendFormat(&out, "%.4f\t%.4f\t%.3f\t", row.estimate.x(), row.estimate.y(),
+                            row.estimate.phi() * kRadToDeg);
+    } else {
+      out += "\t\t\t";
+    }
+    const size_t k = static_cast<size_t>(row.k);
+    if (report.has_odometry && k < report.odometry_increments.size()) {
+      const core::Pose2& d = report.odometry_increments[k];
+      absl::StrAppendFormat(&out, "%.4f\t%.4f\t%.3f\n", d.x(), d.y(), d.phi() * kRadToDeg);
+    } else {
+      out += "\t\t\n";
+    }
+  }
   return out;
 }
 

@@ -119,8 +119,21 @@ struct ScanEstimate {
 };
 
 // The scoring of per-scan estimates against per-scan reference poses (same length).
+// One consecutive pair as scored, for the per-pair table (FormatPairsTable).
+struct PairRow {
+  int k = 0;  // the pair (k, k+1)
+  core::PoseStatus status = core::PoseStatus::kLost;  // of scan k+1
+  bool ambiguous = false;                              // of scan k+1
+  bool scored = false;  // false: a LOST scan or a frame change (the error fields are then 0)
+  PairError error;
+  core::Pose2 reference;  // D_ref = R_k^-1 R_{k+1}
+  core::Pose2 estimate;   // D_est = X_k^-1 X_{k+1} (identity when not scored)
+};
+
 struct PairsScore {
   Accuracy accuracy;
+  // Every pair in order, pairs = rows.size().
+  std::vector<PairRow> rows;
   // Pairs not scored: with a LOST scan (or one without a frame), or across a change of frame.
   int lost_pairs = 0;
   int frame_change_pairs = 0;
@@ -156,6 +169,7 @@ struct PairsReport {
   int odometry_lines = 0;
   int pairs_without_odometry = 0;  // pairs with no ODOM line between them (identity increment)
   Accuracy odometry_alone;
+  std::vector<core::Pose2> odometry_increments;  // per pair, as ChainRawOdometry gives them
   // Wall time of extraction and engine over all scans, seconds; informational only.
   double wall_time_s = 0.0;
   double scans_per_s = 0.0;
@@ -171,6 +185,11 @@ absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsO
 std::string FormatPairsReport(const PairsReport& report, std::string_view log_name);
 // One JSON object on one line (no trailing newline) with flat keys; `log_name` is its "log".
 std::string FormatPairsReportJson(const PairsReport& report, std::string_view log_name);
+// The per-pair table (--pairs_out): a header line, then one tab-separated line per pair: k,
+// status and ambiguous flag of scan k+1, scored (0/1), translation error (m), rotation error (deg),
+// reference and estimated displacement (x y m, phi deg), and the odometry-alone displacement when
+// the log has odometry (else empty fields). Every line ends in '\n'.
+std::string FormatPairsTable(const PairsReport& report);
 
 }  // namespace panoloc::tools
 

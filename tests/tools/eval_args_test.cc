@@ -36,6 +36,11 @@ TEST(ParsePairsCommandTest, TakesSeparateAndJoinedValuesInAnyOrder) {
   EXPECT_EQ(command->options.odometry, OdometrySource::kReference);
   EXPECT_EQ(command->options.mode, core::EngineMode::kMapping);
   EXPECT_EQ(command->options.max_scans, 3);
+  EXPECT_TRUE(command->pairs_out.empty());
+
+  command = ParsePairsCommand({"d.log", "--pairs-out", "/tmp/pairs.tsv"});
+  ASSERT_TRUE(command.ok()) << command.status();
+  EXPECT_EQ(command->pairs_out, "/tmp/pairs.tsv");
 }
 
 TEST(ParsePairsCommandTest, ErrorsNameTheFlag) {
@@ -51,6 +56,8 @@ TEST(ParsePairsCommandTest, ErrorsNameTheFlag) {
       {{"a.log", "--max_scans=ten"}, "--max_scans"},
       {{"a.log", "--speed=2"}, "unknown flag --speed=2"},
       {{"a.log", "--json=maybe"}, "--json"},
+      {{"a.log", "--pairs_out="}, "--pairs_out needs a file name"},
+      {{"a.log", "--pairs_out"}, "--pairs_out needs a value"},
       {{"a.log", "b.log"}, "one LOG only"},
       {{"--json"}, "LOG missing"},
   };

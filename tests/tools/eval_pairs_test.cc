@@ -6,8 +6,10 @@
 #include <string>
 #include <vector>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
 #include "core/engine.h"
 #include "core/pose2.h"
 #include "hw/carmen_log.h"
@@ -206,6 +208,28 @@ TEST(ScorePairsTest, LostScansAndFrameChangesAreFailures) {
   EXPECT_NEAR(score.accuracy.LoosePercent(), 100.0 * 6 / 9, 1e-9);
 }
 
+TEST(ScorePairsTest, RowsGiveEveryPairInOrder) {
+  const std::vector<core::Pose2> reference = ReferenceTrajectory(5);
+  std::vector<ScanEstimate> estimates = CompleteIn(0, reference);
+  estimates[2].status = core::PoseStatus::kLost;  // pairs 1 and 2 unscored
+  estimates[4].pose = estimates[4].pose * core::Pose2(0.2, 0.0, 0.0);
+  estimates[4].ambiguous = true;
+  const PairsScore score = ScorePairs(reference, estimates);
+  ASSERT_EQ(score.rows.size(), 4u);
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(score.rows[k].k, k);
+  EXPECT_TRUE(score.rows[0].scored);
+  EXPECT_FALSE(score.rows[1].scored);
+  EXPECT_EQ(score.rows[1].status, core::PoseStatus::kLost);
+  EXPECT_FALSE(score.rows[2].scored);
+  EXPECT_TRUE(score.rows[3].scored);
+  EXPECT_TRUE(score.rows[3].ambiguous);
+  EXPECT_NEAR(score.rows[3].error.translation_m, 0.2, 1e-9);
+  EXPECT_NEAR(score.rows[0].error.translation_m, 0.0, 1e-12);
+  const core::Pose2 d = core::Pose2::Between(reference[3], reference[4]);
+  EXPECT_NEAR(score.rows[3].reference.x(), d.x(), 1e-12);
+  EXPECT_NEAR(score.rows[3].reference.phi(), d.phi(), 1e-12);
+}
+
 TEST(ScorePairsTest, ToleranceBoundsAreInclusiveAndSeparate) {
   const std::vector<core::Pose2> reference = {core::Pose2(), core::Pose2(1.0, 0.0, 0.0)};
   // 8 cm off: within 10 cm / 3 deg, not within 5 cm / 2 deg.
@@ -296,6 +320,26 @@ TEST_P(EvaluatePairsExcerptTest, IntelExcerptGivesAConsistentReport) {
   EXPECT_THAT(json, testing::HasSubstr("\"pairs\": 59,"));
   EXPECT_THAT(json, testing::HasSubstr(
                         absl::StrCat("\"odometry\": \"", OdometrySourceName(GetParam()), "\"")));
+
+  // The per-pair table: a header and one line of 15 tab-separated fields per pair.
+  const std::vector<std::string> lines =
+      absl::StrSplit(FormatPairsTable(*report), '\n', absl::SkipEmpty());
+  ASSERT_EQ(lines.size(), static_cast<size_t>(report->pairs) + 1);
+  EXPECT_THAT(lines[0], testing::StartsWith("k\tstatus\tambiguous\tscored\terror_m"));
+  int within = 0;
+  for (size_t i = 1; i < lines.size(); ++i) {
+    const std::vector<std::string> fields = absl::StrSplit(lines[i], '\t');
+    ASSERT_EQ(fields.size(), 15u) << lines[i];
+    EXPECT_EQ(fields[0], absl::StrCat(i - 1));
+    EXPECT_FALSE(fields[12].empty()) << "the excerpt has odometry";
+    double error_m = 0.0;
+    double error_deg = 0.0;
+    ASSERT_TRUE(absl::SimpleAtod(fields[4], &error_m));
+    ASSERT_TRUE(absl::SimpleAtod(fields[5], &error_deg));
+    if (fields[3] == "1" && error_m <= 0.1 && error_deg <= 3.0) ++within;
+  }
+  // The table's errors are the ones the summary counted (to its printed precision).
+  EXPECT_NEAR(within, report->engine.accuracy.within_loose, 1);
 }
 
 TEST(EvaluatePairsTest, MaxScansLimitsTheEvaluation) {
