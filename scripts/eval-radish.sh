@@ -8,7 +8,9 @@
 #   PANOLOC_EVAL_ARGS  more arguments for every run, e.g. "--mode best-match --max_scans 500"
 # Each cell is "10 cm / 3 deg (5 cm / 2 deg)" success over consecutive keyframe pairs; LOST counts
 # scans, confident-wrong counts pairs (later scan COMPLETE, not ambiguous, > 30 cm or > 5 deg);
-# both as "no guess / raw odometry".
+# both as "no guess / raw odometry". The last two columns come from the raw odometry run: the
+# pairs whose reference the laser contradicts (tools/eval_pairs.h, AuditReference) and the
+# success on all the other pairs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 data_dir="${PANOLOC_DATA_DIR:-../shared/data}/radish"
@@ -33,8 +35,9 @@ cell() {
 }
 
 printf '| log | pairs | odometry alone | no guess 10cm/3deg (5cm/2deg) '
-printf '| raw odometry 10cm/3deg (5cm/2deg) | LOST | confident-wrong |\n'
-echo "|---|---|---|---|---|---|---|"
+printf '| raw odometry 10cm/3deg (5cm/2deg) | LOST | confident-wrong '
+printf '| reference contradicted | raw odometry, the other pairs |\n'
+echo "|---|---|---|---|---|---|---|---|---|"
 for log in "${logs[@]}"; do
   name=$(basename "$log")
   name=${name%.gz}
@@ -46,8 +49,9 @@ for log in "${logs[@]}"; do
   else
     odometry="no ODOM"
   fi
-  printf '| %s | %s | %s | %s | %s | %s / %s | %s / %s |\n' "$name" "$(field "$zero" pairs)" \
-    "$odometry" "$(cell "$zero" engine)" "$(cell "$raw" engine)" \
+  printf '| %s | %s | %s | %s | %s | %s / %s | %s / %s | %s | %s |\n' "$name" \
+    "$(field "$zero" pairs)" "$odometry" "$(cell "$zero" engine)" "$(cell "$raw" engine)" \
     "$(field "$zero" LOST)" "$(field "$raw" LOST)" \
-    "$(field "$zero" confident_wrong)" "$(field "$raw" confident_wrong)"
+    "$(field "$zero" confident_wrong)" "$(field "$raw" confident_wrong)" \
+    "$(field "$raw" reference_contradicted)" "$(cell "$raw" uncontradicted)"
 done

@@ -53,6 +53,14 @@ panoloc_add_test(matcher_test
   LIBS panoloc::core panoloc::hw
 )
 
+# The pose-graph optimiser (Ceres) on synthetic graphs with known truth.
+panoloc_add_test(pose_graph_test
+  SOURCES
+    core/pose_graph_test.cc
+    core/pose_graph_testing.cc
+  LIBS panoloc::core
+)
+
 panoloc_add_test(real_log_test
   SOURCES
     core/segment_extractor_real_logs_test.cc
@@ -116,5 +124,7 @@ panoloc_add_test(tools_test
     tools/eval_accuracy_test.cc
     tools/eval_args_test.cc
     tools/eval_pairs_test.cc
+    tools/reference_audit_test.cc
+    core/render_testing.cc
   LIBS panoloc::tools
 )

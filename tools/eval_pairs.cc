@@ -236,11 +236,41 @@ PairError DisplacementError(const core::Pose2& d_ref, const core::Pose2& d_est) 
 double Accuracy::LoosePercent() const { return Percent(within_loose, pairs); }
 double Accuracy::TightPercent() const { return Percent(within_tight, pairs); }
 
+ReferenceAudit AuditReference(const core::PointIndex& test, const core::PointIndex& ref,
+                              const core::Pose2& d_ref, const core::Pose2& d_other,
+                              const core::VerificationOptions& verification) {
+  ReferenceAudit audit;
+  if (test.empty() || ref.empty()) return audit;
+  auto accepted = [&](const core::PointMatchResult& r) {
+    return r.InlierFraction() >= verification.min_inlier_fraction &&
+           r.ViolationFraction() <= verification.max_violation_fraction &&
+           r.forward.inliers + r.backward.inliers >= verification.min_inliers;
+  };
+  audit.at_reference = core::Verify(test, ref, d_ref, verification.points);
+  audit.refined = core::RefineAndVerify(test, ref, d_ref, verification.points);
+  auto far = [&](const core::PointMatchResult& r) {
+    return !Within(DisplacementError(d_ref, r.T_ref_test), kLooseToleranceM, kLooseToleranceRad);
+  };
+  if (accepted(audit.at_reference)) return audit;
+  if (accepted(audit.refined)) {
+    // The refinement walked from the reference to a fit: a contradiction when it is far.
+    audit.contradicted = far(audit.refined);
+    return audit;
+  }
+  audit.other = core::RefineAndVerify(test, ref, d_other, verification.points);
+  audit.contradicted = accepted(audit.other) && far(audit.other);
+  return audit;
+}
+
 PairsScore ScorePairs(const std::vector<core::Pose2>& reference,
-                      const std::vector<ScanEstimate>& estimates) {
+                      const std::vector<ScanEstimate>& estimates,
+                      const std::vector<bool>& contradicted) {
   ABSL_RAW_CHECK(reference.size() == estimates.size(), "one estimate per reference pose");
+  ABSL_RAW_CHECK(contradicted.empty() || contradicted.size() + 1 == reference.size(),
+                 "one contradiction flag per pair");
   PairsScore score;
   AccuracyBuilder accuracy;
+  AccuracyBuilder uncontradicted;
   for (size_t k = 0; k + 1 < estimates.size(); ++k) {
     const ScanEstimate& a = estimates[k];
     const ScanEstimate& b = estimates[k + 1];
@@ -249,15 +279,19 @@ PairsScore ScorePairs(const std::vector<core::Pose2>& reference,
     row.status = b.status;
     row.ambiguous = b.ambiguous;
     row.reference = core::Pose2::Between(reference[k], reference[k + 1]);
+    row.reference_contradicted = !contradicted.empty() && contradicted[k];
+    if (row.reference_contradicted) ++score.reference_contradicted;
     if (a.status == core::PoseStatus::kLost || b.status == core::PoseStatus::kLost ||
         a.frame == core::kNoFrame || b.frame == core::kNoFrame) {
       ++score.lost_pairs;
       accuracy.AddFailure();
+      if (!row.reference_contradicted) uncontradicted.AddFailure();
       continue;
     }
     if (a.frame != b.frame) {
       ++score.frame_change_pairs;
       accuracy.AddFailure();
+      if (!row.reference_contradicted) uncontradicted.AddFailure();
       continue;
     }
     row.scored = true;
@@ -265,12 +299,14 @@ PairsScore ScorePairs(const std::vector<core::Pose2>& reference,
     const PairError e = DisplacementError(row.reference, row.estimate);
     row.error = e;
     accuracy.Add(e);
+    if (!row.reference_contradicted) uncontradicted.Add(e);
     if (b.status == core::PoseStatus::kComplete && !b.ambiguous &&
         (e.translation_m > kConfidentWrongM || e.rotation_rad > kConfidentWrongRad)) {
       ++score.confident_wrong;
     }
   }
   score.accuracy = accuracy.Build();
+  score.uncontradicted = uncontradicted.Build();
   return score;
 }
 
@@ -318,6 +354,10 @@ absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsO
 
   std::vector<ScanEstimate> estimates;
   estimates.reserve(keyframes.size());
+  std::vector<bool> contradicted;
+  contradicted.reserve(keyframes.size());
+  core::PointIndex previous_points;
+  double audit_s = 0.0;
   const auto start = std::chrono::steady_clock::now();
   for (size_t k = 0; k < keyframes.size(); ++k) {
     const core::Scan& scan = keyframes[k]->scan;
@@ -347,11 +387,32 @@ absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsO
                                      .frame = estimate->frame,
                                      .pose = estimate->pose,
                                      .ambiguous = estimate->ambiguous});
+    {
+      // The reference audit against the engine's estimate, outside the engine's timing.
+      const auto audit_start = std::chrono::steady_clock::now();
+      core::PointIndex points(segments->points, engine_options.verification.points);
+      if (k > 0) {
+        const ScanEstimate& a = estimates[k - 1];
+        const ScanEstimate& b = estimates[k];
+        const bool has_estimate = a.status != core::PoseStatus::kLost &&
+                                  b.status != core::PoseStatus::kLost && a.frame == b.frame &&
+                                  a.frame != core::kNoFrame;
+        contradicted.push_back(
+            has_estimate &&
+            AuditReference(points, previous_points,
+                           core::Pose2::Between(reference[k - 1], reference[k]),
+                           core::Pose2::Between(a.pose, b.pose), engine_options.verification)
+                .contradicted);
+      }
+      previous_points = std::move(points);
+      audit_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - audit_start)
+                     .count();
+    }
   }
   report.wall_time_s =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count() - audit_s;
   report.scans_per_s = report.wall_time_s > 0.0 ? report.scans / report.wall_time_s : 0.0;
-  report.engine = ScorePairs(reference, estimates);
+  report.engine = ScorePairs(reference, estimates, contradicted);
   return report;
 }
 
@@ -380,6 +441,12 @@ std::string FormatPairsReport(const PairsReport& report, std::string_view log_na
   absl::StrAppendFormat(
       &out, "  confident-wrong pairs: %d (COMPLETE, not ambiguous, > 30 cm or > 5 deg)\n",
       report.engine.confident_wrong);
+  absl::StrAppendFormat(
+      &out,
+      "  reference contradicted by the laser: %d pairs; engine on the other %d: %.1f %% "
+      "(%.1f %%)\n",
+      report.engine.reference_contradicted, report.engine.uncontradicted.pairs,
+      report.engine.uncontradicted.LoosePercent(), report.engine.uncontradicted.TightPercent());
   absl::StrAppendFormat(&out, "  time %.2f s, %.1f scans/s\n", report.wall_time_s,
                         report.scans_per_s);
   return out;
@@ -394,6 +461,9 @@ std::string FormatPairsReportJson(const PairsReport& report, std::string_view lo
   absl::StrAppendFormat(
       &out, "\"lost_pairs\": %d, \"frame_change_pairs\": %d, \"confident_wrong\": %d, ",
       report.engine.lost_pairs, report.engine.frame_change_pairs, report.engine.confident_wrong);
+  absl::StrAppendFormat(&out, "\"reference_contradicted\": %d, ",
+                        report.engine.reference_contradicted);
+  absl::StrAppend(&out, AccuracyJson(report.engine.uncontradicted, "uncontradicted"), ", ");
   for (int s = 0; s < kNumPoseStatuses; ++s) {
     absl::StrAppendFormat(&out, "\"%s\": %d, ",
                           core::PoseStatusName(static_cast<core::PoseStatus>(s)),
@@ -414,7 +484,7 @@ std::string FormatPairsReportJson(const PairsReport& report, std::string_view lo
 std::string FormatPairsTable(const PairsReport& report) {
   std::string out =
       "k\tstatus\tambiguous\tscored\terror_m\terror_deg\tref_x\tref_y\tref_phi_deg\t"
-      "est_x\test_y\test_phi_deg\todom_x\todom_y\todom_phi_deg\n";
+      "est_x\test_y\test_phi_deg\todom_x\todom_y\todom_phi_deg\treference_contradicted\n";
   for (const PairRow& row : report.engine.rows) {
     absl::StrAppendFormat(&out, "%d\t%s\t%d\t%d\t%.4f\t%.3f\t%.4f\t%.4f\t%.3f\t", row.k,
                           core::PoseStatusName(row.status), row.ambiguous ? 1 : 0,
@@ -430,10 +500,11 @@ std::string FormatPairsTable(const PairsReport& report) {
     const size_t k = static_cast<size_t>(row.k);
     if (report.has_odometry && k < report.odometry_increments.size()) {
       const core::Pose2& d = report.odometry_increments[k];
-      absl::StrAppendFormat(&out, "%.4f\t%.4f\t%.3f\n", d.x(), d.y(), d.phi() * kRadToDeg);
+      absl::StrAppendFormat(&out, "%.4f\t%.4f\t%.3f\t", d.x(), d.y(), d.phi() * kRadToDeg);
     } else {
-      out += "\t\t\n";
+      out += "\t\t\t";
     }
+    absl::StrAppend(&out, row.reference_contradicted ? 1 : 0, "\n");
   }
   return out;
 }

@@ -10,7 +10,9 @@
 #include "absl/status/statusor.h"
 #include "core/engine.h"
 #include "core/graph_map.h"
+#include "core/point_matcher.h"
 #include "core/pose2.h"
+#include "core/verified_match.h"
 #include "hw/carmen_log.h"
 
 // Evaluation of the engine on a recorded log by consecutive pairs of keyframes (panoloc-eval
@@ -128,6 +130,8 @@ struct PairRow {
   PairError error;
   core::Pose2 reference;  // D_ref = R_k^-1 R_{k+1}
   core::Pose2 estimate;   // D_est = X_k^-1 X_{k+1} (identity when not scored)
+  // The laser contradicts the reference here (AuditReference); the pair is scored all the same.
+  bool reference_contradicted = false;
 };
 
 struct PairsScore {
@@ -140,13 +144,38 @@ struct PairsScore {
   // Scored pairs whose later scan is COMPLETE and not ambiguous with an error beyond
   // kConfidentWrong{M,Rad}.
   int confident_wrong = 0;
+  // Pairs whose reference the laser contradicts (PairRow::reference_contradicted), and the
+  // engine's success within kLooseTolerance on all the other pairs.
+  int reference_contradicted = 0;
+  Accuracy uncontradicted;
 };
+
+// Whether the laser data of a pair contradicts its reference displacement: the two scans do
+// not fit at D_ref by the engine's own acceptance thresholds (inlier and violation fractions and
+// inlier count as in core::VerificationOptions, core::Verify), and they do fit at a displacement
+// beyond kLooseTolerance{M,Rad} of D_ref: the one the point-level refinement reaches from D_ref
+// (core::RefineAndVerify, which would absorb the few centimetres the reference is good to) or,
+// when that one does not fit, `d_other` refined (the engine's estimate). A pair the laser cannot tell (a corridor along its axis, a
+// scan with few points) contradicts nothing. This separates errors of the reference (scans
+// stamped with the pose of another instant in fast turns, jitter along corridors) from the
+// engine's; the pairs are still scored against the reference.
+struct ReferenceAudit {
+  bool contradicted = false;
+  core::PointMatchResult at_reference;  // the evidence of D_ref itself
+  core::PointMatchResult refined;       // refined from D_ref
+  core::PointMatchResult other;         // refined from d_other
+};
+ReferenceAudit AuditReference(const core::PointIndex& test, const core::PointIndex& ref,
+                              const core::Pose2& d_ref, const core::Pose2& d_other,
+                              const core::VerificationOptions& verification);
 
 // Pair (k, k+1) is scored when neither scan is kLost and both are in the same frame (not
 // kNoFrame): D_est = X_k^-1 X_{k+1} against D_ref = R_k^-1 R_{k+1}. `reference` and `estimates`
-// must have the same size (a CHECK).
+// must have the same size (a CHECK). `contradicted`, when not empty, has one flag per pair
+// (reference.size() - 1, a CHECK): the pairs whose reference the laser contradicts.
 PairsScore ScorePairs(const std::vector<core::Pose2>& reference,
-                      const std::vector<ScanEstimate>& estimates);
+                      const std::vector<ScanEstimate>& estimates,
+                      const std::vector<bool>& contradicted = {});
 
 // The odometry alone: every pair is scored, increments[k] against R_k^-1 R_{k+1};
 // `increments` must have reference.size() - 1 elements (a CHECK; none for fewer than 2 poses).

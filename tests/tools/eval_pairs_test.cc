@@ -321,7 +321,7 @@ TEST_P(EvaluatePairsExcerptTest, IntelExcerptGivesAConsistentReport) {
   EXPECT_THAT(json, testing::HasSubstr(
                         absl::StrCat("\"odometry\": \"", OdometrySourceName(GetParam()), "\"")));
 
-  // The per-pair table: a header and one line of 15 tab-separated fields per pair.
+  // The per-pair table: a header and one line of 16 tab-separated fields per pair.
   const std::vector<std::string> lines =
       absl::StrSplit(FormatPairsTable(*report), '\n', absl::SkipEmpty());
   ASSERT_EQ(lines.size(), static_cast<size_t>(report->pairs) + 1);
@@ -329,7 +329,7 @@ TEST_P(EvaluatePairsExcerptTest, IntelExcerptGivesAConsistentReport) {
   int within = 0;
   for (size_t i = 1; i < lines.size(); ++i) {
     const std::vector<std::string> fields = absl::StrSplit(lines[i], '\t');
-    ASSERT_EQ(fields.size(), 15u) << lines[i];
+    ASSERT_EQ(fields.size(), 16u) << lines[i];
     EXPECT_EQ(fields[0], absl::StrCat(i - 1));
     EXPECT_FALSE(fields[12].empty()) << "the excerpt has odometry";
     double error_m = 0.0;
@@ -337,6 +337,7 @@ TEST_P(EvaluatePairsExcerptTest, IntelExcerptGivesAConsistentReport) {
     ASSERT_TRUE(absl::SimpleAtod(fields[4], &error_m));
     ASSERT_TRUE(absl::SimpleAtod(fields[5], &error_deg));
     if (fields[3] == "1" && error_m <= 0.1 && error_deg <= 3.0) ++within;
+    EXPECT_TRUE(fields[15] == "0" || fields[15] == "1") << lines[i];
   }
   // The table's errors are the ones the summary counted (to its printed precision).
   EXPECT_NEAR(within, report->engine.accuracy.within_loose, 1);
