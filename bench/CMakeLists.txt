@@ -25,3 +25,8 @@ add_executable(batch_bench batch_bench.cc)
 target_link_libraries(batch_bench PRIVATE panoloc::server panoloc::client benchmark::benchmark)
 target_compile_definitions(batch_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 panoloc_set_warnings(batch_bench)
+
+# Full re-optimisation of a 10,000-node pose graph with Ceres on one core (issue 15: <= 2 s).
+add_executable(pose_graph_bench pose_graph_bench.cc ${PROJECT_SOURCE_DIR}/tests/core/pose_graph_testing.cc)
+target_link_libraries(pose_graph_bench PRIVATE panoloc::core benchmark::benchmark)
+panoloc_set_warnings(pose_graph_bench)

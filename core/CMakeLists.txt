@@ -12,6 +12,9 @@ add_library(panoloc_core
   similarity.cc
   point_matcher.cc
   pose2.cc
+  pose_graph.cc
+  pose_graph_consistency.cc
+  pose_graph_optimizer.cc
   reference_matcher.cc
   relative_localization.cc
   second_shift.cc
@@ -32,6 +35,13 @@ target_link_libraries(panoloc_core PUBLIC
   absl::flat_hash_map
   Threads::Threads
 )
+# Ceres Solver for the pose-graph optimiser (pose_graph_optimizer.cc). Linked to panoloc_core
+# rather than to a library of its own, so that core stays one target (one library per folder)
+# and the optimiser can use Pose2 and the graph types without a cycle between targets. PRIVATE:
+# only that .cc includes Ceres, no public header does, so nothing above core compiles against
+# Ceres or sees its glog macros (CMake still adds the library to the link of dependants, as
+# panoloc_core is static).
+target_link_libraries(panoloc_core PRIVATE Ceres::ceres)
 panoloc_set_warnings(panoloc_core)
 # The matcher's inner loops are short, fixed-shape loops over a few dozen cells: unrolling them
 # measurably helps (bench/matcher_bench, about 4%), and std::sqrt need not set errno there.

@@ -8,6 +8,7 @@ packages=(
   libabsl-dev libeigen3-dev libsqlite3-dev sqlite3 zlib1g-dev
   libprotobuf-dev protobuf-compiler libgrpc++-dev protobuf-compiler-grpc
   libgtest-dev libgmock-dev libbenchmark-dev
+  libceres-dev
 )
 
 missing=()
