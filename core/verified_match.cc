@@ -52,6 +52,55 @@ RelativePose FromPointInformation(const PointMatchResult& evidence,
   return r;
 }
 
+// The translatory direction of least point-level information, rotation marginalized (the Schur
+// complement of the phi block); zero without information.
+Eigen::Vector2d WeakestDirection(const Eigen::Matrix3d& information) {
+  if (!(information(2, 2) > 0.0) || !information.allFinite()) return Eigen::Vector2d::Zero();
+  const Eigen::Matrix2d schur =
+      information.topLeftCorner<2, 2>() -
+      information.topRightCorner<2, 1>() * information.bottomLeftCorner<1, 2>() /
+          information(2, 2);
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(0.5 * (schur + schur.transpose()));
+  if (!(solver.eigenvalues()(1) > 0.0)) return Eigen::Vector2d::Zero();
+  return solver.eigenvectors().col(0);
+}
+
+// The evidence of a pose as one number in [-1, 1]: inlier minus violation fraction.
+double EvidenceFraction(const PointMatchResult& r) {
+  return r.InlierFraction() - r.ViolationFraction();
+}
+
+// Whether the scene leaves the direction `w` (unit, reference frame) unbound at `h`: moved by
+// unbound_shift_m either way along it, the pose keeps unbound_keep_fraction of its evidence.
+bool Unbound(const PointIndex& test_index, const PointIndex& ref_index,
+             const VerifiedHypothesis& h, const Eigen::Vector2d& w, const VerificationOptions& o) {
+  const double own = EvidenceFraction(h.evidence);
+  if (!(own > 0.0)) return false;
+  const Pose2& pose = h.relative.T_ref_test;
+  for (const double sign : {1.0, -1.0}) {
+    const Eigen::Vector2d t = pose.translation() + sign * o.unbound_shift_m * w;
+    const PointMatchResult moved =
+        Verify(test_index, ref_index, Pose2(t.x(), t.y(), pose.phi()), o.points);
+    if (EvidenceFraction(moved) >= o.unbound_keep_fraction * own) return true;
+  }
+  return false;
+}
+
+// kPartial along `w`: the other direction is the determined one (6.25); along `w` the evidence
+// binds the pose no better than to +/- `shift_m`, whatever the segments claimed, so the variance
+// along it grows by shift_m^2 (the laser's weak estimate is kept: fused with odometry, the
+// odometry then carries that direction).
+void MakePartialAlong(const Eigen::Vector2d& w, double shift_m, RelativePose& r) {
+  r.status = LocalizationStatus::kPartial;
+  Eigen::Vector2d v(-w.y(), w.x());
+  if (v.x() < 0.0 || (v.x() == 0.0 && v.y() < 0.0)) v = -v;
+  r.well_determined_direction = v;
+  r.well_determined_offset_m = v.dot(r.T_ref_test.translation());  // (6.26)
+  r.covariance.topLeftCorner<2, 2>() += shift_m * shift_m * w * w.transpose();
+  r.well_determined_sigma_m =
+      std::sqrt(std::max(0.0, v.dot(r.covariance.topLeftCorner<2, 2>() * v)));
+}
+
 }  // namespace
 
 absl::Status Validate(const VerificationOptions& o) {
@@ -78,6 +127,11 @@ absl::Status Validate(const VerificationOptions& o) {
   if (o.dp_hypotheses < 1 || !(o.dp_hypothesis_ratio > 0.0 && o.dp_hypothesis_ratio <= 1.0)) {
     return absl::InvalidArgumentError(
         "dp_hypotheses must be >= 1 and dp_hypothesis_ratio in (0, 1]");
+  }
+  if (!(o.unbound_shift_m >= 0.0) || !std::isfinite(o.unbound_shift_m) ||
+      !(o.unbound_keep_fraction > 0.0 && o.unbound_keep_fraction <= 1.0)) {
+    return absl::InvalidArgumentError(
+        "unbound_shift_m must be finite and >= 0, unbound_keep_fraction in (0, 1]");
   }
   return absl::OkStatus();
 }
@@ -225,6 +279,13 @@ VerifiedMatch VerifyMatch(const SegmentScan& test, const SegmentScan& ref,
     }
     std::rotate(out.hypotheses.begin(), out.hypotheses.begin() + chosen,
                 out.hypotheses.begin() + chosen + 1);
+  }
+  VerifiedHypothesis& front = out.hypotheses.front();
+  if (o.unbound_shift_m > 0.0 && front.relative.status == LocalizationStatus::kComplete) {
+    const Eigen::Vector2d w = WeakestDirection(front.evidence.information);
+    if (w.squaredNorm() > 0.0 && Unbound(test_index, ref_index, front, w, o)) {
+      MakePartialAlong(w, o.unbound_shift_m, front.relative);
+    }
   }
   const Pose2& chosen = out.hypotheses.front().relative.T_ref_test;
   for (size_t i = 1; i < out.hypotheses.size(); ++i) {

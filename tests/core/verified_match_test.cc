@@ -292,6 +292,51 @@ TEST(VerifiedMatchTest, CandidateRotationsAreDistinct) {
   EXPECT_NEAR(NormalizeAngle(rotations[2] - (0.1 + kPi)), 0.0, 1e-12);
 }
 
+// A featureless 60 m x 2 m corridor seen by a 180 degree scanner looking along it, 1 m of driving
+// between the scans: the walls fade out at the scanner's 30 m, so nothing binds the position
+// along the corridor. Whatever pose is chosen, the match must not claim to be complete; it is
+// partial with the corridor's axis as the undetermined direction and its lateral offset and
+// rotation right.
+TEST(VerifiedMatchTest, CorridorBeyondTheScannersRangeIsPartialAlongItsAxis) {
+  hw::PolygonWorld world;
+  world.AddRectangle(0.0, 0.0, 60.0, 2.0);
+  const hw::RenderOptions render = Sick180().render;
+  const Pose2 T_world_ref(5.0, 1.0, 0.0);
+  const Pose2 T_world_test(6.0, 1.05, 0.01);
+  const Pose2 truth = Pose2::Between(T_world_ref, T_world_test);
+  const SegmentScan ref = RenderSegments(world, T_world_ref, render, 41);
+  const SegmentScan test = RenderSegments(world, T_world_test, render, 42);
+  const Matching matching(ref.sensor);
+  // Without a prior, and with the standing-still seed the chained engine adds.
+  const PointIndex test_index(test.points, matching.engine.verification.points);
+  const PointIndex ref_index(ref.points, matching.engine.verification.points);
+  const MatchResult dp = MatchScans(test, ref, matching.matcher);
+  const std::vector<Pose2> standing = {Pose2()};
+  const VerifiedMatch m = VerifyMatch(test, ref, test_index, ref_index, dp, std::nullopt,
+                                      matching.engine.verification,
+                                      matching.engine.matcher.localization, standing);
+  SCOPED_TRACE(Describe(m));
+  const VerifiedHypothesis* best = m.best();
+  ASSERT_NE(best, nullptr);
+  EXPECT_EQ(best->relative.status, LocalizationStatus::kPartial);
+  // The determined direction is across the corridor (y), the pose right in y and phi.
+  EXPECT_GT(std::abs(best->relative.well_determined_direction.y()), 0.99);
+  EXPECT_NEAR(best->relative.T_ref_test.y(), truth.y(), 0.03);
+  EXPECT_LT(RotationError(best->relative.T_ref_test, truth), 0.01);
+  // Along the corridor the variance admits the unbound shift.
+  EXPECT_GE(best->relative.covariance(0, 0),
+            std::pow(matching.engine.verification.unbound_shift_m, 2));
+
+  // The test off: the segments' localization claims a complete match.
+  VerificationOptions off = matching.engine.verification;
+  off.unbound_shift_m = 0.0;
+  const VerifiedMatch claimed = VerifyMatch(test, ref, test_index, ref_index, dp, std::nullopt,
+                                            off, matching.engine.matcher.localization, standing);
+  ASSERT_NE(claimed.best(), nullptr);
+  EXPECT_EQ(claimed.best()->relative.status, LocalizationStatus::kComplete)
+      << "the corridor no longer needs the unbound test; make it harder";
+}
+
 TEST(VerificationOptionsTest, ValidateRejectsBadOptions) {
   EXPECT_TRUE(Validate(VerificationOptions{}).ok());
   const auto bad = [](auto mutate) {
@@ -307,6 +352,9 @@ TEST(VerificationOptionsTest, ValidateRejectsBadOptions) {
   EXPECT_FALSE(bad([](VerificationOptions& o) { o.dp_hypotheses = 0; }).ok());
   EXPECT_FALSE(bad([](VerificationOptions& o) { o.points.max_points = 1; }).ok());
   EXPECT_FALSE(bad([](VerificationOptions& o) { o.search.resolution_m = 0.0; }).ok());
+  EXPECT_FALSE(bad([](VerificationOptions& o) { o.unbound_shift_m = -0.1; }).ok());
+  EXPECT_FALSE(bad([](VerificationOptions& o) { o.unbound_keep_fraction = 0.0; }).ok());
+  EXPECT_FALSE(bad([](VerificationOptions& o) { o.unbound_keep_fraction = 1.1; }).ok());
 }
 
 }  // namespace
