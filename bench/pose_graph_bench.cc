@@ -6,7 +6,9 @@
 //   FromOdometry      the chained odometry, metres and degrees off: the worst case;
 //   FromPreviousOptimum  the optimum of the graph without its newest loop closure, i.e. the
 //                     full re-optimisation a live mapper runs after a loop closes.
-// Every sparse backend that Debian's Ceres has. Run for example with
+// Both sparse backends (arg 0 SuiteSparse, 1 Eigen). Median of 5, 2 cores shared with another
+// build (load 2.7): Eigen 1.38 s FromPreviousOptimum, 2.17 s FromOdometry (1.46 s when quieter);
+// SuiteSparse 2.46 s and 2.83 s. Run for example with
 //   ./build/bench/pose_graph_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 
 #include <cmath>
