@@ -1,3 +1,7 @@
+
+
+
+
 #include "core/engine.h"
 #include "core/engine_internal.h"
 
@@ -374,6 +378,9 @@ absl::Status Validate(const EngineOptions& o) {
   if (!(o.motion_gate_chi2 >= 0.0) || !std::isfinite(o.motion_gate_chi2)) {
     return absl::InvalidArgumentError("motion_gate_chi2 must be finite and >= 0");
   }
+  if (!(o.max_track_turn_rad > 0.0) || std::isnan(o.max_track_turn_rad)) {
+    return absl::InvalidArgumentError("max_track_turn_rad must be > 0");
+  }
   if (o.num_alternatives < 0) return absl::InvalidArgumentError("num_alternatives must be >= 0");
   if (!(o.scan_angle_offset_sigma_steps >= 0.0) ||
       !std::isfinite(o.scan_angle_offset_sigma_steps) ||
@@ -625,6 +632,97 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   const std::optional<PoseWithCovariance> odometry_delta = OdometryDelta(odometry);
   if (odometry.has_value()) last_odometry_ = odometry;
   if (options_.mode == EngineMode::kChained) return ProcessChained(scan, odometry_delta);
+  PointIndex index = options_.verify && !scan.points.empty()
+                         ? PointIndex(scan.points, options_.verification.points)
+                         : PointIndex();
+  const bool had_pose = have_pose_ && last_status_ != PoseStatus::kLost;
+  const FrameId previous_frame = frame_;
+  const Pose2 previous_pose = pose_.pose;
+  absl::StatusOr<PoseEstimate> estimate =
+      ProcessWithMap(scan, raw, predicted, odometry_delta, index);
+  previous_scan_ = scan;
+  previous_index_ = std::move(index);
+  // The motion model of the tracker (TrackFromPreviousScan): the last displacement, when the
+  // scan continued the previous one's frame.
+  if (estimate.ok() && had_pose && estimate->frame == previous_frame &&
+      (estimate->status == PoseStatus::kComplete || estimate->status == PoseStatus::kPartial)) {
+    last_motion_ = Pose2::Between(previous_pose, estimate->pose);
+  } else {
+    last_motion_.reset();
+  }
+  return estimate;
+}
+
+std::optional<PoseWithCovariance> Engine::MotionGate(
+    const std::optional<PoseWithCovariance>& predicted) const {
+  if (!have_pose_ || !(options_.motion_gate_chi2 > 0.0)) return std::nullopt;
+  if (predicted.has_value()) return predicted;
+  // The last pose with an unknown motion's sigmas on top. (Centred on the last displacement, a
+  // constant velocity, it lost more than it kept on the thinned Radish keyframes: intel and
+  // ACES MAPPING 84.7 / 55.1 % against 83.6 / 50.3 % at zero motion but 82.0 / 62.2 % with the
+  // tracker ungated, so the tracker has its own turn limit instead.)
+  PoseWithCovariance gate = pose_;
+  const double s_t = options_.motion_sigma_m, s_r = options_.motion_sigma_rad;
+  gate.covariance += Eigen::Vector3d(s_t * s_t, s_t * s_t, s_r * s_r).asDiagonal();
+  return gate;
+}
+
+absl::StatusOr<bool> Engine::TrackFromPreviousScan(
+    const SegmentScan& scan, const std::optional<Scan>& raw,
+    const std::optional<PoseWithCovariance>& odometry, const PointIndex& index,
+    PoseEstimate& estimate) {
+  if (!options_.track_between_references || options_.mode == EngineMode::kLocalizeOnly ||
+      !have_pose_ || index.empty() ||
+      previous_index_.empty() || !previous_scan_.has_value()) {
+    return false;
+  }
+  const PoseEstimate step = VerifiedStep(scan, *previous_scan_, index, previous_index_, odometry);
+  if (step.ambiguous ||
+      (step.status != PoseStatus::kComplete && step.status != PoseStatus::kPartial)) {
+    return false;
+  }
+  const PoseWithCovariance moved = Concatenate(pose_, {step.pose, step.covariance});  // (6.28)
+  if (!odometry.has_value()) {
+    // Without odometry nothing gated the step: a turn beyond max_track_turn_rad from the motion
+    // model's (the last displacement's, or none) is the twin of a corridor seen from its other
+    // end (a 180 degree view), not a motion.
+    const double expected = last_motion_.has_value() ? last_motion_->phi() : 0.0;
+    if (std::abs(NormalizeAngle(step.pose.phi() - expected)) > options_.max_track_turn_rad) {
+      return false;
+    }
+  }
+  if (step.status == PoseStatus::kComplete &&
+      MaxTranslationSigma(moved.covariance) > options_.max_frame_sigma_m) {
+    return false;  // beyond the frame's catchment area: the caller's new frame or rejoin
+  }
+  pose_ = moved;
+  estimate.status = step.status;
+  estimate.frame = frame_;
+  estimate.pose = pose_.pose;
+  estimate.covariance = pose_.covariance;
+  estimate.q = step.q;
+  last_status_ = step.status;
+  if (step.status == PoseStatus::kPartial) {
+    estimate.degenerate_direction = pose_.pose.rotation() * step.degenerate_direction;
+    if (options_.mode == EngineMode::kMapping) lost_complete_ = true;
+    return true;  // no node from a partial localization
+  }
+  if (scan.size() >= options_.min_segments_for_node) {
+    const NodeId previous = last_node_;
+    absl::StatusOr<NodeId> id = AddNodeHere(scan, raw, /*new_frame=*/false, estimate);
+    if (!id.ok()) return id.status();
+    if (absl::Status s = Link(previous, *id, false, estimate); !s.ok()) return s;
+    last_node_ = *id;
+    estimate.node = *id;
+  }
+  if (options_.mode == EngineMode::kMapping) lost_complete_ = false;
+  return true;
+}
+
+absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
+    const SegmentScan& scan, const std::optional<Scan>& raw,
+    const std::optional<PoseWithCovariance>& predicted,
+    const std::optional<PoseWithCovariance>& odometry_delta, const PointIndex& index) {
   PoseEstimate estimate;
   const MatcherOptions& mo = options_.matcher;
 
@@ -652,17 +750,7 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   std::vector<PoseHypothesis> candidates;
   std::vector<const MatchHypothesis*> sources;
   std::vector<bool> ambiguous;
-  // The plausibility gate (5.1.2): the last pose moved by an unknown motion, or the odometry's
-  // prediction.
-  std::optional<PoseWithCovariance> gate;
-  if (have_pose_ && options_.motion_gate_chi2 > 0.0) {
-    gate = pose_;
-    gate->covariance += Eigen::Vector3d(options_.motion_sigma_m * options_.motion_sigma_m,
-                                        options_.motion_sigma_m * options_.motion_sigma_m,
-                                        options_.motion_sigma_rad * options_.motion_sigma_rad)
-                            .asDiagonal();
-    if (predicted.has_value()) gate = predicted;
-  }
+  const std::optional<PoseWithCovariance> gate = MotionGate(predicted);
   for (const RankedMatch& r : ranked) {
     const Node& node = *map_.FindNode(refs[r.ref_index]);
     for (const MatchHypothesis& h : r.result.hypotheses) {
@@ -687,6 +775,10 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
                    [&](size_t a, size_t b) { return candidates[a].q > candidates[b].q; });
 
   if (order.empty()) {
+    absl::StatusOr<bool> tracked =
+        TrackFromPreviousScan(scan, raw, odometry_delta, index, estimate);
+    if (!tracked.ok()) return tracked.status();
+    if (*tracked) return estimate;
     estimate.status = PoseStatus::kLost;
     if (have_pose_) {
       estimate.frame = frame_;

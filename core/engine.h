@@ -183,6 +183,14 @@ struct EngineOptions {
   // information, so that the odometry keeps the pose where the laser binds it weakly (along a
   // corridor). false: the laser step alone.
   bool fuse_odometry = true;
+  // kBestMatch and kMapping: when no reference gives a verified candidate, the verified step
+  // from the previous scan carries the pose on in the current frame (a tracker between the
+  // recognitions of chapter 7) instead of losing it or opening a new frame; needs verify.
+  bool track_between_references = true;
+  // ... and without odometry a tracked step may turn at most this much more than the last
+  // displacement did, radians (> 0): a corridor seen by a 180 degree scanner from its other end
+  // verifies as well as the truth (on ACES, 5 such steps of 117 to 180 degrees).
+  double max_track_turn_rad = 1.5707963267948966;  // 90 degrees
 };
 
 absl::Status Validate(const EngineOptions& options);
@@ -251,6 +259,36 @@ class Engine {
   // kChained: the scan against the previous one (6.3), verified at point level.
   absl::StatusOr<PoseEstimate> ProcessChained(const SegmentScan& scan,
                                               const std::optional<PoseWithCovariance>& odometry);
+  // The verified step from `reference` (the previous scan) to `scan` (6.3): the DP's hypotheses,
+  // the motion prior (odometry, else the last verified motion and standing still) and, when
+  // those leave it unverified or ambiguous, correlative seeds, all refined and verified at
+  // point level; the odometry's slip exception; the odometry fused in. The returned pose and
+  // covariance are the step's (relative); kLost when nothing was verified.
+  PoseEstimate VerifiedStep(const SegmentScan& scan, const SegmentScan& reference,
+                            const PointIndex& test_index, const PointIndex& reference_index,
+                            const std::optional<PoseWithCovariance>& odometry) const;
+  // The map-based modes (kBestMatch, kMapping, kLocalizeOnly) for one scan; `index` holds its
+  // points (empty without verification).
+  absl::StatusOr<PoseEstimate> ProcessWithMap(const SegmentScan& scan,
+                                              const std::optional<Scan>& raw,
+                                              const std::optional<PoseWithCovariance>& predicted,
+                                              const std::optional<PoseWithCovariance>& odometry,
+                                              const PointIndex& index);
+  // kBestMatch and kMapping when no reference gives a candidate: the verified step from the
+  // previous scan carries the pose on in the current frame (a tracker between the recognitions
+  // of chapter 7), when it is complete or partial, unambiguous, and keeps the frame's
+  // uncertainty within max_frame_sigma_m. kMapping and kBestMatch then add a node for a
+  // complete step as for a recognized place. False when it does not apply.
+  // Without odometry the step may turn at most max_track_turn_rad from the last displacement's.
+  absl::StatusOr<bool> TrackFromPreviousScan(const SegmentScan& scan,
+                                             const std::optional<Scan>& raw,
+                                             const std::optional<PoseWithCovariance>& odometry,
+                                             const PointIndex& index, PoseEstimate& estimate);
+  // The plausibility gate (5.1.2) with motion_gate_chi2 > 0 and an estimate at hand: the
+  // odometry's prediction, or the last pose with the unknown motion's sigmas added; nullopt
+  // otherwise.
+  std::optional<PoseWithCovariance> MotionGate(
+      const std::optional<PoseWithCovariance>& predicted) const;
   // The chained step of the DP alone (verification off, or no points).
   PoseEstimate ChainedByDp(const SegmentScan& scan, const SegmentScan& reference,
                            const std::optional<PoseWithCovariance>& predicted);
@@ -297,9 +335,9 @@ class Engine {
   PoseStatus last_status_ = PoseStatus::kLost;
   NodeId last_node_ = kNoNode;
   bool lost_complete_ = false;  // kMapping: partial or lost since the last complete scan
-  std::optional<SegmentScan> previous_scan_;  // kChained
-  PointIndex previous_index_;                 // kChained: the points of previous_scan_
-  std::optional<Pose2> last_motion_;          // kChained: the last verified displacement
+  std::optional<SegmentScan> previous_scan_;  // the previous scan (every mode)
+  PointIndex previous_index_;                 // the points of previous_scan_ (with verification)
+  std::optional<Pose2> last_motion_;          // the last displacement (the motion model)
   absl::flat_hash_map<NodeId, PointIndex> node_index_;  // NodeIndex's cache
   std::optional<Pose2> last_odometry_;        // odometry of the previous scan
 };

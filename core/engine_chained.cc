@@ -100,6 +100,68 @@ PoseEstimate Engine::ChainedByDp(const SegmentScan& scan, const SegmentScan& ref
   return estimate;
 }
 
+PoseEstimate Engine::VerifiedStep(const SegmentScan& scan, const SegmentScan& reference,
+                                  const PointIndex& test_index, const PointIndex& reference_index,
+                                  const std::optional<PoseWithCovariance>& odometry) const {
+  PoseEstimate step;
+  const MatchResult match = MatchScans(scan, reference, VerifiedMatcherOptions());
+  const std::optional<MotionPrior> prior = StepPrior(options_, odometry, last_motion_);
+  // Without odometry the robot may also have stood still (or the last motion is unknown).
+  std::vector<Pose2> standing;
+  if (!odometry.has_value()) standing.push_back(Pose2());
+  VerifiedMatch verified =
+      VerifyMatch(scan, reference, test_index, reference_index, match, prior,
+                  options_.verification, options_.matcher.localization, standing);
+  if ((verified.best() == nullptr || verified.ambiguous) &&
+      options_.verification.correlative_search) {
+    // The DP's translations may be the wrong ones along a weakly bound direction: seeds from
+    // a correlative search at its rotations.
+    const CorrelationGrid grid(reference.points, options_.verification.search);
+    const std::vector<double> rotations = CandidateRotations(match, prior);
+    const Eigen::Vector2d center =
+        prior.has_value() ? prior->T_ref_test.translation() : Eigen::Vector2d::Zero();
+    std::vector<Pose2> seeds = CorrelativeSeeds(scan.points, grid, rotations, center,
+                                                options_.verification.search);
+    seeds.insert(seeds.end(), standing.begin(), standing.end());
+    verified = VerifyMatch(scan, reference, test_index, reference_index, match, prior,
+                           options_.verification, options_.matcher.localization, seeds);
+  }
+  if (verified.best() == nullptr && prior.has_value() && prior->gate_chi2 > 0.0 &&
+      options_.odometry_slip_chi2 > prior->gate_chi2) {
+    // Nothing verified near the odometry: perhaps the wheels slipped. A verified,
+    // unambiguous laser match farther away, but within the slip gate, is taken over the
+    // odometry.
+    MotionPrior ungated = *prior;
+    ungated.gate_chi2 = options_.odometry_slip_chi2;
+    VerifiedMatch retry =
+        VerifyMatch(scan, reference, test_index, reference_index, match, ungated,
+                    options_.verification, options_.matcher.localization);
+    if (retry.best() != nullptr && !retry.ambiguous) verified = std::move(retry);
+  }
+  const VerifiedHypothesis* best = verified.best();
+  if (best == nullptr) {
+    step.status = PoseStatus::kLost;
+    return step;
+  }
+  step.status = ToPoseStatus(best->relative.status);
+  step.pose = best->relative.T_ref_test;
+  step.covariance = best->relative.covariance + ScanNoise(options_, scan, reference, best->pairs);
+  if (odometry.has_value() && options_.fuse_odometry) {
+    // The odometry is an independent measurement of the same step: where the laser binds the
+    // pose weakly (along a corridor) it keeps it (5.1.2 as a prior, fused by information).
+    const PoseWithCovariance fused = FuseStep({step.pose, step.covariance}, *odometry);
+    step.pose = fused.pose;
+    step.covariance = fused.covariance;
+  }
+  step.q = best->q;
+  step.ambiguous = verified.ambiguous;
+  if (step.status == PoseStatus::kPartial) {
+    const Eigen::Vector2d v2 = best->relative.well_determined_direction;
+    step.degenerate_direction = Eigen::Vector2d(-v2.y(), v2.x());
+  }
+  return step;
+}
+
 absl::StatusOr<PoseEstimate> Engine::ProcessChained(
     const SegmentScan& scan, const std::optional<PoseWithCovariance>& odometry) {
   const bool use_points = options_.verify && !scan.points.empty();
@@ -125,62 +187,7 @@ absl::StatusOr<PoseEstimate> Engine::ProcessChained(
   // The step relative to the previous scan: pose, covariance, status (6.2.2).
   PoseEstimate step;
   if (use_points && !reference_index.empty()) {
-    const MatchResult match = MatchScans(scan, reference, VerifiedMatcherOptions());
-    const std::optional<MotionPrior> prior = StepPrior(options_, odometry, last_motion_);
-    // Without odometry the robot may also have stood still (or the last motion is unknown).
-    std::vector<Pose2> standing;
-    if (!odometry.has_value()) standing.push_back(Pose2());
-    VerifiedMatch verified =
-        VerifyMatch(scan, reference, test_index, reference_index, match, prior,
-                    options_.verification, options_.matcher.localization, standing);
-    if ((verified.best() == nullptr || verified.ambiguous) &&
-        options_.verification.correlative_search) {
-      // The DP's translations may be the wrong ones along a weakly bound direction: seeds from
-      // a correlative search at its rotations.
-      const CorrelationGrid grid(reference.points, options_.verification.search);
-      const std::vector<double> rotations = CandidateRotations(match, prior);
-      const Eigen::Vector2d center =
-          prior.has_value() ? prior->T_ref_test.translation() : Eigen::Vector2d::Zero();
-      std::vector<Pose2> seeds = CorrelativeSeeds(scan.points, grid, rotations, center,
-                                                  options_.verification.search);
-      seeds.insert(seeds.end(), standing.begin(), standing.end());
-      verified = VerifyMatch(scan, reference, test_index, reference_index, match, prior,
-                             options_.verification, options_.matcher.localization, seeds);
-    }
-    if (verified.best() == nullptr && prior.has_value() && prior->gate_chi2 > 0.0 &&
-        options_.odometry_slip_chi2 > prior->gate_chi2) {
-      // Nothing verified near the odometry: perhaps the wheels slipped. A verified,
-      // unambiguous laser match farther away, but within the slip gate, is taken over the
-      // odometry.
-      MotionPrior ungated = *prior;
-      ungated.gate_chi2 = options_.odometry_slip_chi2;
-      VerifiedMatch retry =
-          VerifyMatch(scan, reference, test_index, reference_index, match, ungated,
-                      options_.verification, options_.matcher.localization);
-      if (retry.best() != nullptr && !retry.ambiguous) verified = std::move(retry);
-    }
-    if (const VerifiedHypothesis* best = verified.best()) {
-      step.status = ToPoseStatus(best->relative.status);
-      step.pose = best->relative.T_ref_test;
-      step.covariance =
-          best->relative.covariance + ScanNoise(options_, scan, reference, best->pairs);
-      if (odometry.has_value() && options_.fuse_odometry) {
-        // The odometry is an independent measurement of the same step: where the laser binds
-        // the pose weakly (along a corridor) it keeps it (5.1.2 as a prior, fused by
-        // information).
-        const PoseWithCovariance fused = FuseStep({step.pose, step.covariance}, *odometry);
-        step.pose = fused.pose;
-        step.covariance = fused.covariance;
-      }
-      step.q = best->q;
-      step.ambiguous = verified.ambiguous;
-      if (step.status == PoseStatus::kPartial) {
-        const Eigen::Vector2d v2 = best->relative.well_determined_direction;
-        step.degenerate_direction = Eigen::Vector2d(-v2.y(), v2.x());
-      }
-    } else {
-      step.status = PoseStatus::kLost;
-    }
+    step = VerifiedStep(scan, reference, test_index, reference_index, odometry);
   } else {
     std::optional<PoseWithCovariance> predicted;
     if (odometry.has_value()) predicted = Concatenate(pose_, *odometry);

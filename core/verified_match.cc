@@ -86,17 +86,19 @@ bool Unbound(const PointIndex& test_index, const PointIndex& ref_index,
   return false;
 }
 
-// kPartial along `w`: the other direction is the determined one (6.25); along `w` the evidence
-// binds the pose no better than to +/- `shift_m`, whatever the segments claimed, so the variance
-// along it grows by shift_m^2 (the laser's weak estimate is kept: fused with odometry, the
-// odometry then carries that direction).
-void MakePartialAlong(const Eigen::Vector2d& w, double shift_m, RelativePose& r) {
+// kPartial along `w`: the other direction is the determined one (6.25). Along `w` the evidence
+// does not bind the pose to `min_sigma_m` (the threshold of a determined direction, 6.2.2),
+// whatever the segments claimed, so its standard deviation there is raised to at least that;
+// the laser's weak estimate is kept (fused with odometry, the odometry then carries it).
+void MakePartialAlong(const Eigen::Vector2d& w, double min_sigma_m, RelativePose& r) {
   r.status = LocalizationStatus::kPartial;
   Eigen::Vector2d v(-w.y(), w.x());
   if (v.x() < 0.0 || (v.x() == 0.0 && v.y() < 0.0)) v = -v;
   r.well_determined_direction = v;
   r.well_determined_offset_m = v.dot(r.T_ref_test.translation());  // (6.26)
-  r.covariance.topLeftCorner<2, 2>() += shift_m * shift_m * w * w.transpose();
+  const double along = w.dot(r.covariance.topLeftCorner<2, 2>() * w);
+  const double wanted = min_sigma_m * min_sigma_m;
+  if (along < wanted) r.covariance.topLeftCorner<2, 2>() += (wanted - along) * w * w.transpose();
   r.well_determined_sigma_m =
       std::sqrt(std::max(0.0, v.dot(r.covariance.topLeftCorner<2, 2>() * v)));
 }
@@ -284,7 +286,7 @@ VerifiedMatch VerifyMatch(const SegmentScan& test, const SegmentScan& ref,
   if (o.unbound_shift_m > 0.0 && front.relative.status == LocalizationStatus::kComplete) {
     const Eigen::Vector2d w = WeakestDirection(front.evidence.information);
     if (w.squaredNorm() > 0.0 && Unbound(test_index, ref_index, front, w, o)) {
-      MakePartialAlong(w, o.unbound_shift_m, front.relative);
+      MakePartialAlong(w, localization.max_translation_sigma_m, front.relative);
     }
   }
   const Pose2& chosen = out.hypotheses.front().relative.T_ref_test;

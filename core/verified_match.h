@@ -76,7 +76,7 @@ struct VerificationOptions {
   // violation fraction) when the scene does not bind that direction: a corridor whose walls fade
   // out at the scanner's range, where the segments' slightly unequal angles and the ends of the
   // walls make the localization of (6.12)-(6.18) look complete. The match is then kPartial along
-  // it (6.2.2), its variance there grown by unbound_shift_m^2. 0.5 m is twice
+  // it (6.2.2), its standard deviation there at least max_translation_sigma_m. 0.5 m is twice
   // max_translation_sigma_m: a direction determined to that sigma loses evidence at two sigma.
   // 0.9 was chosen on the development logs intel and ACES (no guess: confident-wrong pairs
   // 13 -> 2 and 11 -> 1, no correct pair lost; 0.95 left 7 on ACES, 0.85 changed nothing more).

@@ -14,6 +14,7 @@ panoloc_add_test(core_test
     core/correlative_search_test.cc
     core/engine_chained_test.cc
     core/engine_test.cc
+    core/engine_tracker_test.cc
     core/filters_test.cc
     core/graph_map_test.cc
     core/line_segment_test.cc

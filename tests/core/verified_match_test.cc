@@ -323,9 +323,9 @@ TEST(VerifiedMatchTest, CorridorBeyondTheScannersRangeIsPartialAlongItsAxis) {
   EXPECT_GT(std::abs(best->relative.well_determined_direction.y()), 0.99);
   EXPECT_NEAR(best->relative.T_ref_test.y(), truth.y(), 0.03);
   EXPECT_LT(RotationError(best->relative.T_ref_test, truth), 0.01);
-  // Along the corridor the variance admits the unbound shift.
-  EXPECT_GE(best->relative.covariance(0, 0),
-            std::pow(matching.engine.verification.unbound_shift_m, 2));
+  // Along the corridor the standard deviation is at least that of an undetermined direction.
+  EXPECT_GE(std::sqrt(best->relative.covariance(0, 0)),
+            matching.engine.matcher.localization.max_translation_sigma_m - 1e-3);
 
   // The test off: the segments' localization claims a complete match.
   VerificationOptions off = matching.engine.verification;
