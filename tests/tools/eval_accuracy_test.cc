@@ -83,25 +83,26 @@ INSTANTIATE_TEST_SUITE_P(
 
 
 // The full logs, bounds from the README's table (measured on the whole log) less about two
-// points; the three large ones only with PANOLOC_SLOW_TESTS=1.
+// points, confident-wrong pairs at most a few more than measured; the three large ones only with
+// PANOLOC_SLOW_TESTS=1.
 INSTANTIATE_TEST_SUITE_P(
     Radish, EvalAccuracyTest,
     ::testing::Values(
-        AccuracyCase{"intel-corrected.log.gz", true, false, kZero, 91.5, 16},
+        AccuracyCase{"intel-corrected.log.gz", true, false, kZero, 91.5, 5},
         AccuracyCase{"intel-corrected.log.gz", true, false, kRaw, 97.0, 5},
-        AccuracyCase{"aces-corrected.log.gz", true, false, kZero, 78.5, 14},
+        AccuracyCase{"aces-corrected.log.gz", true, false, kZero, 78.5, 4},
         AccuracyCase{"aces-corrected.log.gz", true, false, kRaw, 91.5, 2},
-        AccuracyCase{"belgioioso-corrected.log.gz", true, false, kZero, 95.5, 4},
+        AccuracyCase{"belgioioso-corrected.log.gz", true, false, kZero, 95.5, 3},
         AccuracyCase{"belgioioso-corrected.log.gz", true, false, kRaw, 97.5, 2},
-        AccuracyCase{"csail-corrected.log.gz", true, false, kZero, 88.5, 22},
+        AccuracyCase{"csail-corrected.log.gz", true, false, kZero, 88.5, 17},
         AccuracyCase{"csail-corrected.log.gz", true, false, kRaw, 93.5, 8},
         AccuracyCase{"seattle-corrected.log.gz", true, false, kZero, 93.0, 2},
         AccuracyCase{"seattle-corrected.log.gz", true, false, kRaw, 98.5, 1},
         AccuracyCase{"freiburg-079-corrected.log.gz", true, true, kZero, 98.0, 3},
         AccuracyCase{"freiburg-079-corrected.log.gz", true, true, kRaw, 98.0, 3},
-        AccuracyCase{"infinite-corridor-corrected.log.gz", true, true, kZero, 79.5, 60},
+        AccuracyCase{"infinite-corridor-corrected.log.gz", true, true, kZero, 79.5, 26},
         AccuracyCase{"infinite-corridor-corrected.log.gz", true, true, kRaw, 94.0, 5},
-        AccuracyCase{"freiburg-campus-corrected.log.gz", true, true, kZero, 63.5, 28},
+        AccuracyCase{"freiburg-campus-corrected.log.gz", true, true, kZero, 63.5, 23},
         AccuracyCase{"freiburg-campus-corrected.log.gz", true, true, kRaw, 85.5, 16}));
 
 }  // namespace
