@@ -116,6 +116,14 @@ int Status(Client& client) {
   return s->serving() ? 0 : 1;
 }
 
+// A TUM trajectory holds the located poses only: a LOST pose is the last one kept, not a
+// position of the robot.
+void WriteTumIfLocated(std::ofstream& tum, const v1::PoseUpdate& pose) {
+  if (tum.is_open() && pose.status() != v1::POSE_STATUS_LOST) {
+    tum << panoloc::client::TumLine(pose) << "\n";
+  }
+}
+
 // Opens the --tum and --jsonl files that are given.
 absl::Status OpenOutputs(std::ofstream& tum, std::ofstream& jsonl) {
   for (auto [path, file] : {std::pair{absl::GetFlag(FLAGS_tum), &tum},
@@ -232,7 +240,7 @@ int Poses(Client& client) {
       duration_s > 0.0 ? absl::Seconds(duration_s) : absl::Hours(24), absl::GetFlag(FLAGS_queue),
       [&](const v1::PoseUpdate& pose) {
         if (!quiet) std::printf("%s\n", panoloc::client::PrettyLine(pose).c_str());
-        if (tum.is_open()) tum << panoloc::client::TumLine(pose) << "\n";
+        WriteTumIfLocated(tum, pose);
         if (jsonl.is_open()) jsonl << panoloc::client::JsonLine(pose) << "\n";
         comparison.Add(pose);
         ++received;
@@ -553,10 +561,7 @@ int WriteResults(Client& client, const v1::Job& job) {
       job.id(), 0, duration_s > 0.0 ? absl::Seconds(duration_s) : absl::Hours(24),
       [&](const v1::PoseUpdate& pose) {
         if (!quiet) std::printf("%s\n", panoloc::client::PrettyLine(pose).c_str());
-        // TUM has no way to say "lost": only located poses go there.
-        if (tum.is_open() && pose.status() != v1::POSE_STATUS_LOST) {
-          tum << panoloc::client::TumLine(pose) << "\n";
-        }
+        WriteTumIfLocated(tum, pose);
         if (jsonl.is_open()) jsonl << panoloc::client::JsonLine(pose) << "\n";
         ++received;
         if (quiet && (received % 16 == 0 || received == job.scans_total())) {

@@ -106,6 +106,7 @@ panoloc_add_test(client_test
     client/map_render_end_to_end_test.cc
     client/map_svg_test.cc
     client/output_test.cc
+    client/poses_tum_end_to_end_test.cc
   LIBS panoloc::client panoloc::server
 )
 target_compile_definitions(client_test PRIVATE PANOLOC_CLI="$<TARGET_FILE:panoloc>")
