@@ -7,6 +7,7 @@ add_library(panoloc_core
   filters.cc
   graph_map.cc
   line_segment.cc
+  loop_closure.cc
   matcher_internal.cc
   place_signature.cc
   similarity.cc

@@ -18,6 +18,7 @@ panoloc_add_test(core_test
     core/filters_test.cc
     core/graph_map_test.cc
     core/line_segment_test.cc
+    core/loop_closure_test.cc
     core/place_signature_test.cc
     core/point_matcher_test.cc
     core/pose2_test.cc
@@ -125,6 +126,7 @@ panoloc_add_test(tools_test
   SOURCES
     tools/eval_accuracy_test.cc
     tools/eval_args_test.cc
+    tools/eval_map_test.cc
     tools/eval_pairs_test.cc
     tools/reference_audit_test.cc
     core/render_testing.cc

@@ -1,6 +1,7 @@
 # Offline evaluation of the engine on recorded logs (panoloc-eval); core and hw only, no gRPC.
 add_library(panoloc_tools
   eval_args.cc
+  eval_map.cc
   eval_pairs.cc
 )
 add_library(panoloc::tools ALIAS panoloc_tools)

@@ -72,6 +72,70 @@ absl::StatusOr<PairsCommand> ParsePairsCommand(const std::vector<std::string>& a
   return command;
 }
 
+absl::StatusOr<MapCommand> ParseMapCommand(const std::vector<std::string>& args) {
+  MapCommand command;
+  std::optional<std::string> log;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& arg = args[i];
+    if (arg.size() < 2 || arg.substr(0, 2) != "--") {
+      if (log.has_value()) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("one LOG only: '", *log, "' and '", arg, "' given"));
+      }
+      log = arg;
+      continue;
+    }
+    std::string name = arg.substr(2);
+    std::optional<std::string> value;
+    if (const size_t eq = name.find('='); eq != std::string::npos) {
+      value = name.substr(eq + 1);
+      name.resize(eq);
+    }
+    std::replace(name.begin(), name.end(), '-', '_');
+    const std::string flag = absl::StrCat("--", name);
+    if (name == "json" || name == "no_loops") {
+      if (value.has_value() && *value != "true" && *value != "false") {
+        return absl::InvalidArgumentError(
+            absl::StrCat(flag, " takes no value (or true|false), not '", *value, "'"));
+      }
+      const bool on = !value.has_value() || *value == "true";
+      if (name == "json") {
+        command.json = on;
+      } else {
+        command.options.loops = !on;
+      }
+      continue;
+    }
+    if (name != "odometry" && name != "max_scans") {
+      return absl::InvalidArgumentError(absl::StrCat("unknown flag ", arg));
+    }
+    if (!value.has_value()) {
+      if (i + 1 >= args.size()) {
+        return absl::InvalidArgumentError(absl::StrCat(flag, " needs a value"));
+      }
+      value = args[++i];
+    }
+    if (name == "odometry") {
+      absl::StatusOr<OdometrySource> source = ParseOdometrySource(*value);
+      if (!source.ok()) return source.status();
+      if (*source == OdometrySource::kReference) {
+        return absl::InvalidArgumentError("--odometry must be zero or raw for map");
+      }
+      command.options.odometry = *source;
+    } else {
+      int n = 0;
+      if (!absl::SimpleAtoi(*value, &n) || n < 0) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("--max_scans must be an integer >= 0 (0 = all), not '", *value, "'"));
+      }
+      command.options.max_scans = n;
+    }
+  }
+  if (!log.has_value()) return absl::InvalidArgumentError("LOG missing");
+  command.log = *std::move(log);
+  return command;
+}
+
 std::string EvalUsage() {
   return "usage: panoloc-eval pairs LOG [--odometry zero|raw|reference]\n"
          "                    [--mode chained|best-match|mapping] [--max_scans N] [--json]\n"
@@ -83,7 +147,15 @@ std::string EvalUsage() {
          "poses, an upper bound). --mode: default chained. --max_scans: the first N scans only\n"
          "(default 0 = all). --json: one JSON object. --pairs_out: a tab-separated table of\n"
          "every pair (status, errors, reference, estimated and odometry displacement). Exit\n"
-         "status 0, 2 for bad arguments or input, 1 for an engine error.\n";
+         "status 0, 2 for bad arguments or input, 1 for an engine error.\n"
+         "\n"
+         "usage: panoloc-eval map LOG [--odometry zero|raw] [--max_scans N] [--json] [--no_loops]\n"
+         "Runs MAPPING over the laser scans of the log, then the offline loop-closure and\n"
+         "pose-graph pass over the finished map (not used by the engine), and scores the relative\n"
+         "pose of every node pair within an original frame (before) and within a component of the\n"
+         "pass (after) against the log's poses: mean and p95, by distance band. --no_loops: the\n"
+         "frames only. Exit status 0, 2 for bad arguments or input, 1 for an engine or\n"
+         "optimiser error.\n";
 }
 
 }  // namespace panoloc::tools

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "tools/eval_map.h"
 #include "tools/eval_pairs.h"
 
 // The command line of `panoloc-eval pairs`, parsed by hand so that every error names its flag.
@@ -24,6 +25,18 @@ struct PairsCommand {
 // names (--max-scans). InvalidArgument naming the flag for an unknown flag, a missing or bad
 // value, and for a missing or second LOG.
 absl::StatusOr<PairsCommand> ParsePairsCommand(const std::vector<std::string>& args);
+
+struct MapCommand {
+  std::string log;  // the CARMEN log to read
+  MapOptions options;
+  bool json = false;  // one JSON object instead of the readable summary
+};
+
+// Parses the arguments after "map": exactly one LOG and the flags --odometry zero|raw,
+// --max_scans N (N >= 0), --json and --no_loops, in any order, with the conventions of
+// ParsePairsCommand. InvalidArgument naming the flag for an unknown flag, a missing or bad value,
+// and for a missing or second LOG.
+absl::StatusOr<MapCommand> ParseMapCommand(const std::vector<std::string>& args);
 
 // The usage text of panoloc-eval, ending in '\n'.
 std::string EvalUsage();

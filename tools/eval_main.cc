@@ -1,6 +1,7 @@
 // panoloc-eval: offline evaluation of the engine on recorded CARMEN logs. `panoloc-eval pairs`
 // scores the displacement between consecutive keyframes against the log's reference poses
-// (tools/eval_pairs.h).
+// (tools/eval_pairs.h); `panoloc-eval map` scores all node pairs of a MAPPING run before and after
+// the offline loop-closure pass (tools/eval_map.h).
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -8,6 +9,7 @@
 #include "absl/status/status.h"
 #include "hw/carmen_log.h"
 #include "tools/eval_args.h"
+#include "tools/eval_map.h"
 #include "tools/eval_pairs.h"
 
 namespace {
@@ -60,6 +62,33 @@ int RunPairs(const std::vector<std::string>& args) {
   return 0;
 }
 
+int RunMap(const std::vector<std::string>& args) {
+  absl::StatusOr<panoloc::tools::MapCommand> command = panoloc::tools::ParseMapCommand(args);
+  if (!command.ok()) {
+    Fail(kExitBadInput, command.status());
+    std::fputs(panoloc::tools::EvalUsage().c_str(), stderr);
+    return kExitBadInput;
+  }
+  absl::StatusOr<panoloc::hw::CarmenLog> log = panoloc::hw::ReadCarmenLog(command->log);
+  if (!log.ok()) return Fail(kExitBadInput, log.status());
+  if (panoloc::tools::Keyframes(*log, 1).empty()) {
+    return Fail(kExitBadInput, absl::InvalidArgumentError(
+                                   command->log + ": no laser lines (FLASER, ROBOTLASER1, ...)"));
+  }
+  absl::StatusOr<panoloc::tools::MapReport> report =
+      panoloc::tools::EvaluateMap(*log, command->options);
+  if (!report.ok()) {
+    const int code = absl::IsInvalidArgument(report.status()) ? kExitBadInput : kExitEngineError;
+    return Fail(code, report.status());
+  }
+  if (command->json) {
+    std::printf("%s\n", panoloc::tools::FormatMapReportJson(*report, command->log).c_str());
+  } else {
+    std::fputs(panoloc::tools::FormatMapReport(*report, command->log).c_str(), stdout);
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -68,11 +97,12 @@ int main(int argc, char** argv) {
     std::fputs(panoloc::tools::EvalUsage().c_str(), args.empty() ? stderr : stdout);
     return args.empty() ? kExitBadInput : 0;
   }
-  if (args[0] != "pairs") {
+  if (args[0] != "pairs" && args[0] != "map") {
     std::fprintf(stderr, "panoloc-eval: unknown command '%s'\n", args[0].c_str());
     std::fputs(panoloc::tools::EvalUsage().c_str(), stderr);
     return kExitBadInput;
   }
+  const std::string command = args[0];
   args.erase(args.begin());
   for (const std::string& arg : args) {
     if (arg == "--help" || arg == "-h") {
@@ -80,5 +110,5 @@ int main(int argc, char** argv) {
       return 0;
     }
   }
-  return RunPairs(args);
+  return command == "map" ? RunMap(args) : RunPairs(args);
 }
