@@ -1,6 +1,7 @@
 #include "tools/eval_args.h"
 
 #include <algorithm>
+#include <initializer_list>
 #include <optional>
 #include <string_view>
 
@@ -9,71 +10,30 @@
 
 namespace panoloc::tools {
 
-absl::StatusOr<PairsCommand> ParsePairsCommand(const std::vector<std::string>& args) {
-  PairsCommand command;
-  std::optional<std::string> log;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& arg = args[i];
-    if (arg.size() < 2 || arg.substr(0, 2) != "--") {
-      if (log.has_value()) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("one LOG only: '", *log, "' and '", arg, "' given"));
-      }
-      log = arg;
-      continue;
-    }
-    std::string name = arg.substr(2);
-    std::optional<std::string> value;
-    if (const size_t eq = name.find('='); eq != std::string::npos) {
-      value = name.substr(eq + 1);
-      name.resize(eq);
-    }
-    std::replace(name.begin(), name.end(), '-', '_');
-    const std::string flag = absl::StrCat("--", name);
-    if (name == "json") {
-      if (value.has_value() && *value != "true" && *value != "false") {
-        return absl::InvalidArgumentError(
-            absl::StrCat("--json takes no value (or true|false), not '", *value, "'"));
-      }
-      command.json = !value.has_value() || *value == "true";
-      continue;
-    }
-    if (name != "odometry" && name != "mode" && name != "max_scans" && name != "pairs_out") {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag ", arg));
-    }
-    if (!value.has_value()) {
-      if (i + 1 >= args.size()) {
-        return absl::InvalidArgumentError(absl::StrCat(flag, " needs a value"));
-      }
-      value = args[++i];
-    }
-    if (name == "odometry") {
-      absl::StatusOr<OdometrySource> source = ParseOdometrySource(*value);
-      if (!source.ok()) return source.status();
-      command.options.odometry = *source;
-    } else if (name == "mode") {
-      absl::StatusOr<core::EngineMode> mode = ParseEvalMode(*value);
-      if (!mode.ok()) return mode.status();
-      command.options.mode = *mode;
-    } else if (name == "pairs_out") {
-      if (value->empty()) return absl::InvalidArgumentError("--pairs_out needs a file name");
-      command.pairs_out = *value;
-    } else {
-      int n = 0;
-      if (!absl::SimpleAtoi(*value, &n) || n < 0) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("--max_scans must be an integer >= 0 (0 = all), not '", *value, "'"));
-      }
-      command.options.max_scans = n;
-    }
-  }
-  if (!log.has_value()) return absl::InvalidArgumentError("LOG missing");
-  command.log = *std::move(log);
-  return command;
-}
+namespace {
 
-absl::StatusOr<MapCommand> ParseMapCommand(const std::vector<std::string>& args) {
-  MapCommand command;
+// One flag of a command line, its name with '-' turned to '_' and its value ("true" or
+// "false" for a switch).
+struct Flag {
+  std::string name;
+  std::string value;
+};
+
+struct CommandLine {
+  std::string log;
+  std::vector<Flag> flags;  // in the order given
+};
+
+// Exactly one LOG and flags from `switches` (no value, or =true|false) and `valued` (a value
+// joined with '=' or in the next argument), in any order. InvalidArgument naming the flag for
+// an unknown flag or a missing or bad value, and for a missing or second LOG.
+absl::StatusOr<CommandLine> ScanCommandLine(const std::vector<std::string>& args,
+                                            std::initializer_list<std::string_view> switches,
+                                            std::initializer_list<std::string_view> valued) {
+  auto among = [](std::initializer_list<std::string_view> names, const std::string& name) {
+    return std::find(names.begin(), names.end(), name) != names.end();
+  };
+  CommandLine line;
   std::optional<std::string> log;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& arg = args[i];
@@ -93,46 +53,92 @@ absl::StatusOr<MapCommand> ParseMapCommand(const std::vector<std::string>& args)
     }
     std::replace(name.begin(), name.end(), '-', '_');
     const std::string flag = absl::StrCat("--", name);
-    if (name == "json" || name == "no_loops") {
+    if (among(switches, name)) {
       if (value.has_value() && *value != "true" && *value != "false") {
         return absl::InvalidArgumentError(
             absl::StrCat(flag, " takes no value (or true|false), not '", *value, "'"));
       }
-      const bool on = !value.has_value() || *value == "true";
-      if (name == "json") {
-        command.json = on;
-      } else {
-        command.options.loops = !on;
-      }
+      line.flags.push_back({name, value.value_or("true")});
       continue;
     }
-    if (name != "odometry" && name != "max_scans") {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag ", arg));
-    }
+    if (!among(valued, name)) return absl::InvalidArgumentError(absl::StrCat("unknown flag ", arg));
     if (!value.has_value()) {
       if (i + 1 >= args.size()) {
         return absl::InvalidArgumentError(absl::StrCat(flag, " needs a value"));
       }
       value = args[++i];
     }
-    if (name == "odometry") {
-      absl::StatusOr<OdometrySource> source = ParseOdometrySource(*value);
+    line.flags.push_back({name, *value});
+  }
+  if (!log.has_value()) return absl::InvalidArgumentError("LOG missing");
+  line.log = *std::move(log);
+  return line;
+}
+
+absl::StatusOr<int> ParseMaxScans(const std::string& value) {
+  int n = 0;
+  if (!absl::SimpleAtoi(value, &n) || n < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--max_scans must be an integer >= 0 (0 = all), not '", value, "'"));
+  }
+  return n;
+}
+
+}  // namespace
+
+absl::StatusOr<PairsCommand> ParsePairsCommand(const std::vector<std::string>& args) {
+  absl::StatusOr<CommandLine> line =
+      ScanCommandLine(args, {"json"}, {"odometry", "mode", "max_scans", "pairs_out"});
+  if (!line.ok()) return line.status();
+  PairsCommand command;
+  command.log = line->log;
+  for (const Flag& f : line->flags) {
+    if (f.name == "json") {
+      command.json = f.value == "true";
+    } else if (f.name == "odometry") {
+      absl::StatusOr<OdometrySource> source = ParseOdometrySource(f.value);
+      if (!source.ok()) return source.status();
+      command.options.odometry = *source;
+    } else if (f.name == "mode") {
+      absl::StatusOr<core::EngineMode> mode = ParseEvalMode(f.value);
+      if (!mode.ok()) return mode.status();
+      command.options.mode = *mode;
+    } else if (f.name == "pairs_out") {
+      if (f.value.empty()) return absl::InvalidArgumentError("--pairs_out needs a file name");
+      command.pairs_out = f.value;
+    } else {
+      absl::StatusOr<int> n = ParseMaxScans(f.value);
+      if (!n.ok()) return n.status();
+      command.options.max_scans = *n;
+    }
+  }
+  return command;
+}
+
+absl::StatusOr<MapCommand> ParseMapCommand(const std::vector<std::string>& args) {
+  absl::StatusOr<CommandLine> line =
+      ScanCommandLine(args, {"json", "no_loops"}, {"odometry", "max_scans"});
+  if (!line.ok()) return line.status();
+  MapCommand command;
+  command.log = line->log;
+  for (const Flag& f : line->flags) {
+    if (f.name == "json") {
+      command.json = f.value == "true";
+    } else if (f.name == "no_loops") {
+      command.options.loops = f.value != "true";
+    } else if (f.name == "odometry") {
+      absl::StatusOr<OdometrySource> source = ParseOdometrySource(f.value);
       if (!source.ok()) return source.status();
       if (*source == OdometrySource::kReference) {
         return absl::InvalidArgumentError("--odometry must be zero or raw for map");
       }
       command.options.odometry = *source;
     } else {
-      int n = 0;
-      if (!absl::SimpleAtoi(*value, &n) || n < 0) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("--max_scans must be an integer >= 0 (0 = all), not '", *value, "'"));
-      }
-      command.options.max_scans = n;
+      absl::StatusOr<int> n = ParseMaxScans(f.value);
+      if (!n.ok()) return n.status();
+      command.options.max_scans = *n;
     }
   }
-  if (!log.has_value()) return absl::InvalidArgumentError("LOG missing");
-  command.log = *std::move(log);
   return command;
 }
 

@@ -3,6 +3,7 @@
 // (tools/eval_pairs.h); `panoloc-eval map` scores all node pairs of a MAPPING run before and after
 // the offline loop-closure pass (tools/eval_map.h).
 #include <cstdio>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -22,25 +23,43 @@ int Fail(int code, const absl::Status& status) {
   return code;
 }
 
+// Prints a bad command line's error and the usage; the exit status for it.
+int BadCommandLine(const absl::Status& status) {
+  Fail(kExitBadInput, status);
+  std::fputs(panoloc::tools::EvalUsage().c_str(), stderr);
+  return kExitBadInput;
+}
+
+// The log named on the command line, with at least one laser line; else the error is printed
+// and `exit_code` set.
+std::optional<panoloc::hw::CarmenLog> ReadLaserLog(const std::string& path, int& exit_code) {
+  absl::StatusOr<panoloc::hw::CarmenLog> log = panoloc::hw::ReadCarmenLog(path);
+  if (!log.ok()) {
+    exit_code = Fail(kExitBadInput, log.status());
+    return std::nullopt;
+  }
+  if (panoloc::tools::Keyframes(*log, 1).empty()) {
+    exit_code = Fail(kExitBadInput, absl::InvalidArgumentError(
+                                        path + ": no laser lines (FLASER, ROBOTLASER1, ...)"));
+    return std::nullopt;
+  }
+  return *std::move(log);
+}
+
+// An evaluation's error: bad input (2) or the engine's (1).
+int EvaluationFailed(const absl::Status& status) {
+  return Fail(absl::IsInvalidArgument(status) ? kExitBadInput : kExitEngineError, status);
+}
+
 int RunPairs(const std::vector<std::string>& args) {
   absl::StatusOr<panoloc::tools::PairsCommand> command = panoloc::tools::ParsePairsCommand(args);
-  if (!command.ok()) {
-    Fail(kExitBadInput, command.status());
-    std::fputs(panoloc::tools::EvalUsage().c_str(), stderr);
-    return kExitBadInput;
-  }
-  absl::StatusOr<panoloc::hw::CarmenLog> log = panoloc::hw::ReadCarmenLog(command->log);
-  if (!log.ok()) return Fail(kExitBadInput, log.status());
-  if (panoloc::tools::Keyframes(*log, 1).empty()) {
-    return Fail(kExitBadInput, absl::InvalidArgumentError(
-                                   command->log + ": no laser lines (FLASER, ROBOTLASER1, ...)"));
-  }
+  if (!command.ok()) return BadCommandLine(command.status());
+  int exit_code = 0;
+  std::optional<panoloc::hw::CarmenLog> log = ReadLaserLog(command->log, exit_code);
+  if (!log.has_value()) return exit_code;
   absl::StatusOr<panoloc::tools::PairsReport> report =
       panoloc::tools::EvaluatePairs(*log, command->options);
-  if (!report.ok()) {
-    const int code = absl::IsInvalidArgument(report.status()) ? kExitBadInput : kExitEngineError;
-    return Fail(code, report.status());
-  }
+  if (!report.ok()) return EvaluationFailed(report.status());
   if (!command->pairs_out.empty()) {
     std::FILE* f = std::fopen(command->pairs_out.c_str(), "w");
     if (f == nullptr) {
@@ -64,23 +83,13 @@ int RunPairs(const std::vector<std::string>& args) {
 
 int RunMap(const std::vector<std::string>& args) {
   absl::StatusOr<panoloc::tools::MapCommand> command = panoloc::tools::ParseMapCommand(args);
-  if (!command.ok()) {
-    Fail(kExitBadInput, command.status());
-    std::fputs(panoloc::tools::EvalUsage().c_str(), stderr);
-    return kExitBadInput;
-  }
-  absl::StatusOr<panoloc::hw::CarmenLog> log = panoloc::hw::ReadCarmenLog(command->log);
-  if (!log.ok()) return Fail(kExitBadInput, log.status());
-  if (panoloc::tools::Keyframes(*log, 1).empty()) {
-    return Fail(kExitBadInput, absl::InvalidArgumentError(
-                                   command->log + ": no laser lines (FLASER, ROBOTLASER1, ...)"));
-  }
+  if (!command.ok()) return BadCommandLine(command.status());
+  int exit_code = 0;
+  std::optional<panoloc::hw::CarmenLog> log = ReadLaserLog(command->log, exit_code);
+  if (!log.has_value()) return exit_code;
   absl::StatusOr<panoloc::tools::MapReport> report =
       panoloc::tools::EvaluateMap(*log, command->options);
-  if (!report.ok()) {
-    const int code = absl::IsInvalidArgument(report.status()) ? kExitBadInput : kExitEngineError;
-    return Fail(code, report.status());
-  }
+  if (!report.ok()) return EvaluationFailed(report.status());
   if (command->json) {
     std::printf("%s\n", panoloc::tools::FormatMapReportJson(*report, command->log).c_str());
   } else {
