@@ -1,7 +1,3 @@
-
-
-
-
 #include "core/engine.h"
 #include "core/engine_internal.h"
 
@@ -658,9 +654,9 @@ std::optional<PoseWithCovariance> Engine::MotionGate(
   if (!have_pose_ || !(options_.motion_gate_chi2 > 0.0)) return std::nullopt;
   if (predicted.has_value()) return predicted;
   // The last pose with an unknown motion's sigmas on top. (Centred on the last displacement, a
-  // constant velocity, it lost more than it kept on the thinned Radish keyframes: intel and
-  // ACES MAPPING 84.7 / 55.1 % against 83.6 / 50.3 % at zero motion but 82.0 / 62.2 % with the
-  // tracker ungated, so the tracker has its own turn limit instead.)
+  // constant velocity, and applied to the tracker too, it cost more correct steps than it
+  // saved on the thinned Radish keyframes: ACES MAPPING 55 % against 62 % with the tracker's
+  // own turn limit, max_track_turn_rad.)
   PoseWithCovariance gate = pose_;
   const double s_t = options_.motion_sigma_m, s_r = options_.motion_sigma_rad;
   gate.covariance += Eigen::Vector3d(s_t * s_t, s_t * s_t, s_r * s_r).asDiagonal();
