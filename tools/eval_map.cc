@@ -157,19 +157,14 @@ absl::StatusOr<MapReport> EvaluateMap(const hw::CarmenLog& log, const MapOptions
   std::map<core::NodeId, core::Pose2> reference;
   const auto mapping_start = std::chrono::steady_clock::now();
   for (size_t k = 0; k < keyframes.size(); ++k) {
-    const core::Scan& scan = keyframes[k]->scan;
-    absl::StatusOr<core::SegmentScan> segments =
-        core::ExtractSegments(scan, core::SegmentExtractorOptions{});
-    if (!segments.ok()) return segments.status();
     std::optional<core::Pose2> odometry;
     if (options.odometry == OdometrySource::kRaw && k < raw.chained.size()) {
       odometry = raw.chained[k];
     }
-    absl::StatusOr<core::PoseEstimate> estimate = engine->Process(*segments, scan, odometry);
-    if (!estimate.ok()) {
-      return absl::Status(estimate.status().code(),
-                          absl::StrCat("scan ", k, ": ", estimate.status().message()));
-    }
+    core::SegmentScan segments;
+    absl::StatusOr<core::PoseEstimate> estimate =
+        ProcessKeyframe(*engine, *keyframes[k], k, odometry, segments);
+    if (!estimate.ok()) return estimate.status();
     if (estimate->new_node.has_value()) reference[*estimate->new_node] = keyframes[k]->laser_pose;
   }
   report.mapping_time_s = Seconds(mapping_start);

@@ -322,6 +322,22 @@ Accuracy ScoreIncrements(const std::vector<core::Pose2>& reference,
   return accuracy.Build();
 }
 
+absl::StatusOr<core::PoseEstimate> ProcessKeyframe(core::Engine& engine,
+                                                   const hw::LaserRecord& keyframe, size_t k,
+                                                   const std::optional<core::Pose2>& odometry,
+                                                   core::SegmentScan& segments) {
+  absl::StatusOr<core::SegmentScan> extracted =
+      core::ExtractSegments(keyframe.scan, core::SegmentExtractorOptions{});
+  if (!extracted.ok()) return extracted.status();
+  segments = *std::move(extracted);
+  absl::StatusOr<core::PoseEstimate> estimate = engine.Process(segments, keyframe.scan, odometry);
+  if (!estimate.ok()) {
+    return absl::Status(estimate.status().code(),
+                        absl::StrCat("scan ", k, ": ", estimate.status().message()));
+  }
+  return estimate;
+}
+
 absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsOptions& options) {
   if (absl::Status s = Validate(options); !s.ok()) return s;
   const std::vector<const hw::LaserRecord*> keyframes = Keyframes(log, options.max_scans);
@@ -360,10 +376,6 @@ absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsO
   double audit_s = 0.0;
   const auto start = std::chrono::steady_clock::now();
   for (size_t k = 0; k < keyframes.size(); ++k) {
-    const core::Scan& scan = keyframes[k]->scan;
-    absl::StatusOr<core::SegmentScan> segments =
-        core::ExtractSegments(scan, core::SegmentExtractorOptions{});
-    if (!segments.ok()) return segments.status();
     std::optional<core::Pose2> odometry;
     switch (options.odometry) {
       case OdometrySource::kZero:
@@ -375,11 +387,10 @@ absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsO
         odometry = reference[k];
         break;
     }
-    absl::StatusOr<core::PoseEstimate> estimate = engine->Process(*segments, scan, odometry);
-    if (!estimate.ok()) {
-      return absl::Status(estimate.status().code(),
-                          absl::StrCat("scan ", k, ": ", estimate.status().message()));
-    }
+    core::SegmentScan segments;
+    absl::StatusOr<core::PoseEstimate> estimate =
+        ProcessKeyframe(*engine, *keyframes[k], k, odometry, segments);
+    if (!estimate.ok()) return estimate.status();
     const int status = static_cast<int>(estimate->status);
     if (status >= 0 && status < kNumPoseStatuses) ++report.status_counts[status];
     if (estimate->ambiguous) ++report.ambiguous_flags;
@@ -390,7 +401,7 @@ absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsO
     {
       // The reference audit against the engine's estimate, outside the engine's timing.
       const auto audit_start = std::chrono::steady_clock::now();
-      core::PointIndex points(segments->points, engine_options.verification.points);
+      core::PointIndex points(segments.points, engine_options.verification.points);
       if (k > 0) {
         const ScanEstimate& a = estimates[k - 1];
         const ScanEstimate& b = estimates[k];

@@ -2,6 +2,7 @@
 #define PANOLOC_TOOLS_EVAL_PAIRS_H_
 
 #include <array>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -203,6 +204,13 @@ struct PairsReport {
   double wall_time_s = 0.0;
   double scans_per_s = 0.0;
 };
+
+// One keyframe through the engine: segments by core::ExtractSegments with default options (into
+// `segments`), then Engine::Process with the scan and `odometry`; an error names the scan `k`.
+absl::StatusOr<core::PoseEstimate> ProcessKeyframe(core::Engine& engine,
+                                                   const hw::LaserRecord& keyframe, size_t k,
+                                                   const std::optional<core::Pose2>& odometry,
+                                                   core::SegmentScan& segments);
 
 // Runs the engine over the keyframes of `log` (segments by core::ExtractSegments with default
 // options, engine options by core::EngineOptionsForSensor for the first scan's sensor and
