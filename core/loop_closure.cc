@@ -355,15 +355,19 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
     return m;
   };
 
-  // Adds an accepted constraint to the graph and the result.
-  const auto accept = [&](const Measurement& m, bool across_frames, int support) {
+  // The loop-closure edge of a measurement.
+  const auto loop_edge = [](const Measurement& m) {
     PoseGraphEdge edge;
     edge.from = m.from;
     edge.to = m.to;
     edge.T_from_to = m.T_from_to;
     edge.covariance = m.covariance;
     edge.kind = ConstraintKind::kLoopClosure;
-    graph.edges.push_back(edge);
+    return edge;
+  };
+  // Adds an accepted constraint to the graph and the result.
+  const auto accept = [&](const Measurement& m, bool across_frames, int support) {
+    graph.edges.push_back(loop_edge(m));
     edge_loop.push_back(static_cast<int>(result.loops.size()));
     result.loops.push_back(LoopConstraint{.from = m.from,
                                           .to = m.to,
@@ -377,14 +381,8 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
   };
   // The cycle check against the graph so far; kNoCycle counts as passing (it joins frames).
   const auto passes_cycle_check = [&](const Measurement& m) -> absl::StatusOr<bool> {
-    PoseGraphEdge candidate;
-    candidate.from = m.from;
-    candidate.to = m.to;
-    candidate.T_from_to = m.T_from_to;
-    candidate.covariance = m.covariance;
-    candidate.kind = ConstraintKind::kLoopClosure;
     absl::StatusOr<CycleCheckResult> check =
-        CheckCycleConsistency(graph, candidate, options.cycle_check);
+        CheckCycleConsistency(graph, loop_edge(m), options.cycle_check);
     if (!check.ok()) return check.status();
     return check->verdict != CycleVerdict::kInconsistent;
   };
