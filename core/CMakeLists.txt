@@ -23,6 +23,7 @@ add_library(panoloc_core
   scan.cc
   scan_points.cc
   verified_match.cc
+  verified_relocalization.cc
 )
 add_library(panoloc::core ALIAS panoloc_core)
 target_include_directories(panoloc_core PUBLIC ${PROJECT_SOURCE_DIR})

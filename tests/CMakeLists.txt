@@ -128,6 +128,7 @@ panoloc_add_test(tools_test
     tools/eval_args_test.cc
     tools/eval_map_test.cc
     tools/eval_pairs_test.cc
+    tools/eval_relocalize_test.cc
     tools/reference_audit_test.cc
     core/render_testing.cc
   LIBS panoloc::tools

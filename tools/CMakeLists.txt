@@ -3,6 +3,7 @@ add_library(panoloc_tools
   eval_args.cc
   eval_map.cc
   eval_pairs.cc
+  eval_relocalize.cc
 )
 add_library(panoloc::tools ALIAS panoloc_tools)
 target_link_libraries(panoloc_tools PUBLIC panoloc::core panoloc::hw absl::status absl::statusor

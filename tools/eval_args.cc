@@ -142,6 +142,33 @@ absl::StatusOr<MapCommand> ParseMapCommand(const std::vector<std::string>& args)
   return command;
 }
 
+absl::StatusOr<RelocalizeCommand> ParseRelocalizeCommand(const std::vector<std::string>& args) {
+  absl::StatusOr<CommandLine> line =
+      ScanCommandLine(args, {"json", "no_verify"}, {"max_scans", "stride"});
+  if (!line.ok()) return line.status();
+  RelocalizeCommand command;
+  command.log = line->log;
+  for (const Flag& f : line->flags) {
+    if (f.name == "json") {
+      command.json = f.value == "true";
+    } else if (f.name == "no_verify") {
+      command.options.verify = f.value != "true";
+    } else if (f.name == "stride") {
+      int k = 0;
+      if (!absl::SimpleAtoi(f.value, &k) || k < 1) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("--stride must be an integer >= 1, not '", f.value, "'"));
+      }
+      command.options.stride = k;
+    } else {
+      absl::StatusOr<int> n = ParseMaxScans(f.value);
+      if (!n.ok()) return n.status();
+      command.options.max_scans = *n;
+    }
+  }
+  return command;
+}
+
 std::string EvalUsage() {
   return "usage: panoloc-eval pairs LOG [--odometry zero|raw|reference]\n"
          "                    [--mode chained|best-match|mapping] [--max_scans N] [--json]\n"
@@ -161,7 +188,15 @@ std::string EvalUsage() {
          "pose of every node pair within an original frame (before) and within a component of the\n"
          "pass (after) against the log's poses: mean and p95, by distance band. --no_loops: the\n"
          "frames only. Exit status 0, 2 for bad arguments or input, 1 for an engine or\n"
-         "optimiser error.\n";
+         "optimiser error.\n"
+         "\n"
+         "usage: panoloc-eval relocalize LOG [--max_scans N] [--stride K] [--json] [--no_verify]\n"
+         "Maps the even keyframes of the log by MAPPING (no odometry), relocalizes every K-th odd\n"
+         "keyframe (default 3) with no prior against that map, by the DP alone and verified at\n"
+         "point level, and scores the answers against the log's poses: recall@1 at 10 cm / 3 deg\n"
+         "and 5 cm / 2 deg, recall@k, the share of confident (not ambiguous) answers and how many\n"
+         "of those are right, time per query. --no_verify: the DP alone. Exit status 0, 2 for\n"
+         "bad arguments or input, 1 for an engine error.\n";
 }
 
 }  // namespace panoloc::tools

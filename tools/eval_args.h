@@ -7,6 +7,7 @@
 #include "absl/status/statusor.h"
 #include "tools/eval_map.h"
 #include "tools/eval_pairs.h"
+#include "tools/eval_relocalize.h"
 
 // The command line of `panoloc-eval pairs`, parsed by hand so that every error names its flag.
 
@@ -37,6 +38,18 @@ struct MapCommand {
 // ParsePairsCommand. InvalidArgument naming the flag for an unknown flag, a missing or bad value,
 // and for a missing or second LOG.
 absl::StatusOr<MapCommand> ParseMapCommand(const std::vector<std::string>& args);
+
+struct RelocalizeCommand {
+  std::string log;  // the CARMEN log to read
+  RelocalizeOptions options;
+  bool json = false;  // one JSON object instead of the readable summary
+};
+
+// Parses the arguments after "relocalize": exactly one LOG and the flags --max_scans N (N >= 0),
+// --stride K (K >= 1), --json and --no_verify, in any order, with the conventions of
+// ParsePairsCommand. InvalidArgument naming the flag for an unknown flag, a missing or bad value,
+// and for a missing or second LOG.
+absl::StatusOr<RelocalizeCommand> ParseRelocalizeCommand(const std::vector<std::string>& args);
 
 // The usage text of panoloc-eval, ending in '\n'.
 std::string EvalUsage();

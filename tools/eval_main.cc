@@ -1,7 +1,8 @@
 // panoloc-eval: offline evaluation of the engine on recorded CARMEN logs. `panoloc-eval pairs`
 // scores the displacement between consecutive keyframes against the log's reference poses
 // (tools/eval_pairs.h); `panoloc-eval map` scores all node pairs of a MAPPING run before and after
-// the offline loop-closure pass (tools/eval_map.h).
+// the offline loop-closure pass (tools/eval_map.h); `panoloc-eval relocalize` scores global
+// relocalization against a map of the even keyframes (tools/eval_relocalize.h).
 #include <cstdio>
 #include <optional>
 #include <string>
@@ -12,6 +13,7 @@
 #include "tools/eval_args.h"
 #include "tools/eval_map.h"
 #include "tools/eval_pairs.h"
+#include "tools/eval_relocalize.h"
 
 namespace {
 
@@ -98,6 +100,24 @@ int RunMap(const std::vector<std::string>& args) {
   return 0;
 }
 
+int RunRelocalize(const std::vector<std::string>& args) {
+  absl::StatusOr<panoloc::tools::RelocalizeCommand> command =
+      panoloc::tools::ParseRelocalizeCommand(args);
+  if (!command.ok()) return BadCommandLine(command.status());
+  int exit_code = 0;
+  std::optional<panoloc::hw::CarmenLog> log = ReadLaserLog(command->log, exit_code);
+  if (!log.has_value()) return exit_code;
+  absl::StatusOr<panoloc::tools::RelocalizeReport> report =
+      panoloc::tools::EvaluateRelocalization(*log, command->options);
+  if (!report.ok()) return EvaluationFailed(report.status());
+  if (command->json) {
+    std::printf("%s\n", panoloc::tools::FormatRelocalizeReportJson(*report, command->log).c_str());
+  } else {
+    std::fputs(panoloc::tools::FormatRelocalizeReport(*report, command->log).c_str(), stdout);
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -106,7 +126,7 @@ int main(int argc, char** argv) {
     std::fputs(panoloc::tools::EvalUsage().c_str(), args.empty() ? stderr : stdout);
     return args.empty() ? kExitBadInput : 0;
   }
-  if (args[0] != "pairs" && args[0] != "map") {
+  if (args[0] != "pairs" && args[0] != "map" && args[0] != "relocalize") {
     std::fprintf(stderr, "panoloc-eval: unknown command '%s'\n", args[0].c_str());
     std::fputs(panoloc::tools::EvalUsage().c_str(), stderr);
     return kExitBadInput;
@@ -119,5 +139,6 @@ int main(int argc, char** argv) {
       return 0;
     }
   }
+  if (command == "relocalize") return RunRelocalize(args);
   return command == "map" ? RunMap(args) : RunPairs(args);
 }

@@ -64,6 +64,25 @@ class AccuracyBuilder {
 
 double Percent(int part, int whole) { return whole > 0 ? 100.0 * part / whole : 0.0; }
 
+// The JSON fields of an Accuracy, each key prefixed with `prefix`.
+std::string AccuracyJson(const Accuracy& a, std::string_view prefix) {
+  return absl::StrFormat(
+      "\"%1$s_scored\": %2$d, \"%1$s_within_10cm_3deg\": %3$d, \"%1$s_within_5cm_2deg\": %4$d, "
+      "\"%1$s_pct_10cm_3deg\": %5$.2f, \"%1$s_pct_5cm_2deg\": %6$.2f, "
+      "\"%1$s_median_translation_m\": %7$.5f, \"%1$s_median_rotation_deg\": %8$.4f",
+      std::string(prefix), a.scored, a.within_loose, a.within_tight, a.LoosePercent(),
+      a.TightPercent(), a.median_translation_m, a.median_rotation_rad * kRadToDeg);
+}
+
+// One row of the summary's table (see FormatPairsReport).
+std::string AccuracyRow(std::string_view label, const Accuracy& a) {
+  return absl::StrFormat("  %-16s %7.1f %% %7.1f %% %6.1f cm %6.2f deg %6d/%d", std::string(label),
+                         a.LoosePercent(), a.TightPercent(), 100.0 * a.median_translation_m,
+                         a.median_rotation_rad * kRadToDeg, a.scored, a.pairs);
+}
+
+}  // namespace
+
 std::string JsonEscape(std::string_view s) {
   std::string out;
   out.reserve(s.size());
@@ -91,25 +110,6 @@ std::string JsonEscape(std::string_view s) {
   }
   return out;
 }
-
-// The JSON fields of an Accuracy, each key prefixed with `prefix`.
-std::string AccuracyJson(const Accuracy& a, std::string_view prefix) {
-  return absl::StrFormat(
-      "\"%1$s_scored\": %2$d, \"%1$s_within_10cm_3deg\": %3$d, \"%1$s_within_5cm_2deg\": %4$d, "
-      "\"%1$s_pct_10cm_3deg\": %5$.2f, \"%1$s_pct_5cm_2deg\": %6$.2f, "
-      "\"%1$s_median_translation_m\": %7$.5f, \"%1$s_median_rotation_deg\": %8$.4f",
-      std::string(prefix), a.scored, a.within_loose, a.within_tight, a.LoosePercent(),
-      a.TightPercent(), a.median_translation_m, a.median_rotation_rad * kRadToDeg);
-}
-
-// One row of the summary's table (see FormatPairsReport).
-std::string AccuracyRow(std::string_view label, const Accuracy& a) {
-  return absl::StrFormat("  %-16s %7.1f %% %7.1f %% %6.1f cm %6.2f deg %6d/%d", std::string(label),
-                         a.LoosePercent(), a.TightPercent(), 100.0 * a.median_translation_m,
-                         a.median_rotation_rad * kRadToDeg, a.scored, a.pairs);
-}
-
-}  // namespace
 
 const char* OdometrySourceName(OdometrySource source) {
   switch (source) {

@@ -218,6 +218,9 @@ absl::StatusOr<core::PoseEstimate> ProcessKeyframe(core::Engine& engine,
 // invalid options or a log without laser records; an engine error is passed on.
 absl::StatusOr<PairsReport> EvaluatePairs(const hw::CarmenLog& log, const PairsOptions& options);
 
+// `s` as the contents of a JSON string: quotes, backslashes and control characters escaped.
+std::string JsonEscape(std::string_view s);
+
 // A readable multi-line summary (each line ending in '\n'); `log_name` heads it.
 std::string FormatPairsReport(const PairsReport& report, std::string_view log_name);
 // One JSON object on one line (no trailing newline) with flat keys; `log_name` is its "log".
