@@ -75,7 +75,16 @@ CoreBackend::CoreBackend(CoreBackendOptions options, std::unique_ptr<hw::Scanner
     : options_(std::move(options)),
       scanner_(std::move(scanner)),
       start_time_(absl::Now()),
-      store_(std::move(store)) {}
+      store_(std::move(store)) {
+  auto status = std::make_shared<BackendStatus>();
+  status->start_time = start_time_;
+  status->has_scanner = scanner_ != nullptr;
+  if (scanner_ != nullptr) {
+    status->scanner_model = scanner_->device_info().model;
+    status->scanner_health = scanner_->health();
+  }
+  published_ = std::move(status);
+}
 
 CoreBackend::~CoreBackend() { Stop(); }
 
@@ -86,10 +95,8 @@ absl::Status CoreBackend::Start() {
     if (absl::Status s = scanner_->Start(); !s.ok()) return s;
   }
   started_ = true;
-  {
-    absl::MutexLock lock(&state_mu_);
-    serving_ = true;
-  }
+  Publish([](BackendStatus& s) { s.serving = true; });
+  PublishScannerHealth();
   if (scanner_ != nullptr) thread_ = std::thread([this] { Run(); });
   return absl::OkStatus();
 }
@@ -102,22 +109,43 @@ void CoreBackend::Stop() {
     (void)scanner_->Close();
   }
   started_ = false;
-  {
-    absl::MutexLock lock(&state_mu_);
-    serving_ = false;
-  }
+  Publish([](BackendStatus& s) { s.serving = false; });
+  PublishScannerHealth();
   poses_.Close();
   scans_.Close();
 }
 
 void CoreBackend::SetError(const std::string& error) {
-  absl::MutexLock lock(&state_mu_);
-  last_error_ = error;
+  Publish([&](BackendStatus& s) { s.last_error = error; });
+}
+
+void CoreBackend::Publish(absl::FunctionRef<void(BackendStatus&)> change) {
+  absl::MutexLock lock(&published_mu_);
+  auto next = std::make_shared<BackendStatus>(*published_);
+  change(*next);
+  published_ = std::move(next);
+}
+
+void CoreBackend::PublishScannerHealth() {
+  if (scanner_ == nullptr) return;
+  // Read outside published_mu_: a scanner may hold its own lock for a while.
+  const hw::Health health = scanner_->health();
+  {
+    absl::MutexLock lock(&published_mu_);
+    if (published_->scanner_health.state == health.state &&
+        published_->scanner_health.reason == health.reason) {
+      return;
+    }
+  }
+  Publish([&](BackendStatus& s) { s.scanner_health = health; });
 }
 
 void CoreBackend::Run() {
   while (!stop_) {
     absl::StatusOr<hw::ScanReading> reading = scanner_->NextScan(options_.scan_timeout);
+    // The pipeline is the only caller of NextScan, which may hold the scanner's lock for the
+    // whole timeout: it publishes the health so that GetStatus need not ask the scanner.
+    PublishScannerHealth();
     if (!reading.ok()) {
       if (absl::IsDeadlineExceeded(reading.status())) continue;
       SetError(absl::StrCat("scanner: ", reading.status().message()));
@@ -148,6 +176,7 @@ void CoreBackend::ProcessReading(hw::ScanReading reading, absl::Time arrival) {
     scans_.Publish(ScanRecord{reading.scan, *segments, reading.sequence});
   }
   PoseRecord record;
+  int map_nodes = 0;
   std::optional<storage::MapId> persist_to;
   storage::MapUpdate update;
   {
@@ -175,6 +204,7 @@ void CoreBackend::ProcessReading(hw::ScanReading reading, absl::Time arrival) {
     }
     record.estimate = std::move(*estimate);
     record.mode = engine_->mode;
+    map_nodes = engine_->engine.map().num_nodes();
     persist_to = engine_->persist_to;
     if (persist_to.has_value()) {
       const core::GraphMap& map = engine_->engine.map();
@@ -213,43 +243,26 @@ void CoreBackend::ProcessReading(hw::ScanReading reading, absl::Time arrival) {
     const double variance = w.dot(record.estimate.covariance.topLeftCorner<2, 2>() * w);
     record.well_determined_sigma_m = std::sqrt(std::max(0.0, variance));
   }
-  {
-    absl::MutexLock lock(&state_mu_);
-    ++scans_processed_;
-    const bool localized = IsLocalized(record.estimate.status);
-    if (localized && !localized_) ++epoch_;
-    localized_ = localized;
-    record.epoch = epoch_;
-    record.latency = absl::Now() - arrival;
-    last_pose_ = record;
-  }
+  const bool localized = IsLocalized(record.estimate.status);
+  if (localized && !localized_) ++epoch_;
+  localized_ = localized;
+  record.epoch = epoch_;
+  record.latency = absl::Now() - arrival;
+  Publish([&](BackendStatus& s) {
+    ++s.scans_processed;
+    s.last_pose = record;
+    s.map_nodes = map_nodes;
+  });
   poses_.Publish(record);
 }
 
 BackendStatus CoreBackend::GetStatus() {
-  BackendStatus status;
-  status.start_time = start_time_;
+  std::shared_ptr<const BackendStatus> published;
   {
-    absl::MutexLock lock(&state_mu_);
-    status.serving = serving_;
-    status.scans_processed = scans_processed_;
-    status.last_pose = last_pose_;
-    status.last_error = last_error_;
+    absl::MutexLock lock(&published_mu_);
+    published = published_;
   }
-  {
-    absl::MutexLock lock(&engine_mu_);
-    if (engine_.has_value()) {
-      status.mode = engine_->mode;
-      status.map_name = engine_->map_name;
-      status.map_nodes = engine_->engine.map().num_nodes();
-    }
-  }
-  status.has_scanner = scanner_ != nullptr;
-  if (scanner_ != nullptr) {
-    status.scanner_model = scanner_->device_info().model;
-    status.scanner_health = scanner_->health();
-  }
-  return status;
+  return *published;
 }
 
 core::EngineOptions CoreBackend::EngineOptionsFor(core::EngineMode mode,
@@ -298,6 +311,14 @@ absl::Status CoreBackend::SetMode(core::EngineMode mode, const std::string& map_
   absl::MutexLock lock(&engine_mu_);
   engine_.reset();
   engine_.emplace(std::move(*state));
+  // Published under engine_mu_ so that two concurrent mode changes publish in the order in
+  // which they were installed.
+  const int map_nodes = engine_->engine.map().num_nodes();
+  Publish([&](BackendStatus& s) {
+    s.mode = mode;
+    s.map_name = map_name;
+    s.map_nodes = map_nodes;
+  });
   return absl::OkStatus();
 }
 
@@ -369,12 +390,11 @@ absl::StatusOr<storage::MapInfo> CoreBackend::CreateMap(const std::string& name)
 }
 
 absl::Status CoreBackend::DeleteMap(const std::string& name) {
-  {
-    absl::MutexLock lock(&engine_mu_);
-    if (engine_.has_value() && engine_->map_name == name) {
-      return absl::FailedPreconditionError(
-          absl::StrCat("map '", name, "' is in use by the engine; change the mode first"));
-    }
+  // The published mode (SetMode publishes it when it installs the engine): no wait for a
+  // matching step.
+  if (GetStatus().map_name == name) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("map '", name, "' is in use by the engine; change the mode first"));
   }
   absl::MutexLock lock(&store_mu_);
   absl::StatusOr<storage::MapId> id = store_->FindMap(name);
@@ -419,7 +439,9 @@ absl::StatusOr<ScannerState> CoreBackend::ConfigureScanner(const hw::ScannerConf
   if (scanner_ == nullptr) {
     return absl::FailedPreconditionError("the server runs without a scanner (--scanner none)");
   }
-  if (absl::Status s = scanner_->Configure(config); !s.ok()) return s;
+  absl::Status configured = scanner_->Configure(config);
+  PublishScannerHealth();
+  if (!configured.ok()) return configured;
   return GetScanner();
 }
 

@@ -2,12 +2,14 @@
 #define PANOLOC_SERVER_CORE_BACKEND_H_
 
 #include <atomic>
+#include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
 #include <thread>
 
 #include "absl/base/thread_annotations.h"
+#include "absl/functional/function_ref.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
@@ -45,6 +47,12 @@ struct CoreBackendOptions {
 // store. When a finite source ends (a simulated drive, a log played without looping) the
 // pipeline stops and the pose and scan streams finish. The engine is single-writer: only the pipeline thread feeds it; SetMode replaces it
 // between two scans. Thread-safe.
+//
+// Request threads never wait for matching: GetStatus reads an immutable snapshot
+// (BackendStatus) that the pipeline publishes after every step and SetMode, Start, Stop and
+// ConfigureScanner publish when they change it, swapped under a mutex that is held only to copy
+// or replace the pointer. The engine's lock (held by the pipeline for a whole matching step) is
+// taken only by the pipeline, SetMode and Relocalize of the engine's own map.
 class CoreBackend final : public Backend {
  public:
   // Opens the store and creates the engine for the initial mode. `scanner` may be null (no
@@ -76,6 +84,10 @@ class CoreBackend final : public Backend {
   absl::StatusOr<ScannerState> ConfigureScanner(const hw::ScannerConfig& config) override;
   FanOut<ScanRecord>& scans() override { return scans_; }
 
+  // Test hook: the lock the pipeline holds for a whole matching step. A test holds it to check
+  // that the request paths that must not wait for matching (GetStatus, map queries) answer.
+  absl::Mutex& engine_mutex_for_testing() ABSL_LOCK_RETURNED(engine_mu_) { return engine_mu_; }
+
  private:
   struct EngineState {
     core::Engine engine;
@@ -96,6 +108,11 @@ class CoreBackend final : public Backend {
   void Run();
   void ProcessReading(hw::ScanReading reading, absl::Time arrival);
   void SetError(const std::string& error);
+  // Replaces the published snapshot by a copy of it changed by `change` (under published_mu_;
+  // `change` must not block or take another lock).
+  void Publish(absl::FunctionRef<void(BackendStatus&)> change) ABSL_LOCKS_EXCLUDED(published_mu_);
+  // The scanner's health, published when it changed (pipeline thread, Start, Stop, Configure).
+  void PublishScannerHealth();
 
   const CoreBackendOptions options_;
   const std::unique_ptr<hw::Scanner> scanner_;
@@ -107,13 +124,13 @@ class CoreBackend final : public Backend {
   mutable absl::Mutex engine_mu_;
   std::optional<EngineState> engine_ ABSL_GUARDED_BY(engine_mu_);
 
-  mutable absl::Mutex state_mu_;
-  int64_t scans_processed_ ABSL_GUARDED_BY(state_mu_) = 0;
-  std::optional<PoseRecord> last_pose_ ABSL_GUARDED_BY(state_mu_);
-  std::string last_error_ ABSL_GUARDED_BY(state_mu_);
-  bool serving_ ABSL_GUARDED_BY(state_mu_) = false;
-  int64_t epoch_ ABSL_GUARDED_BY(state_mu_) = 0;
-  bool localized_ ABSL_GUARDED_BY(state_mu_) = false;
+  // A leaf lock: never held while taking another one, never held for more than a copy.
+  mutable absl::Mutex published_mu_;
+  std::shared_ptr<const BackendStatus> published_ ABSL_GUARDED_BY(published_mu_);
+
+  // Pipeline thread only.
+  int64_t epoch_ = 0;
+  bool localized_ = false;
 
   FanOut<PoseRecord> poses_;
   FanOut<ScanRecord> scans_;

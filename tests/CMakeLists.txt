@@ -93,6 +93,7 @@ panoloc_add_test(server_test
   SOURCES
     server/batch_end_to_end_test.cc
     server/conversions_test.cc
+    server/core_backend_test.cc
     server/end_to_end_test.cc
     server/fan_out_test.cc
     server/security_test.cc
