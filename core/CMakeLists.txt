@@ -3,6 +3,7 @@ add_library(panoloc_core
   dp_matcher.cc
   engine.cc
   engine_chained.cc
+  engine_links.cc
   engine_verify.cc
   filters.cc
   graph_map.cc

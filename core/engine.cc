@@ -596,15 +596,21 @@ std::optional<PoseHypothesis> Engine::Rejoin(const SegmentScan& scan, FrameId sk
 }
 
 absl::Status Engine::AdoptRejoined(const SegmentScan& scan, const std::optional<Scan>& raw,
-                                   const PoseHypothesis& place, PoseEstimate& estimate) {
+                                   const PoseHypothesis& place,
+                                   const std::optional<PoseWithCovariance>& here,
+                                   PoseEstimate& estimate) {
   const NodeId previous = last_node_;
+  const bool measured = here.has_value() && previous != kNoNode &&
+                        map_.FindNode(previous)->frame == frame_ && place.frame != frame_;
   frame_ = place.frame;
   pose_ = {place.pose, place.covariance};
   have_pose_ = true;
   last_status_ = PoseStatus::kComplete;
   // The edge from the previous node crosses frames (or the stretch without complete
-  // localization): topological, with the directive of Link.
-  if (absl::Status s = Link(previous, place.node, /*topological=*/true, estimate); !s.ok()) {
+  // localization): topological, with the directive of Link, and the way measured when known.
+  if (absl::Status s = measured ? LinkAcrossFrames(previous, *here, place.node, pose_, estimate)
+                                : Link(previous, place.node, /*topological=*/true, estimate);
+      !s.ok()) {
     return s;
   }
   lost_complete_ = false;
@@ -663,30 +669,37 @@ std::optional<PoseWithCovariance> Engine::MotionGate(
   return gate;
 }
 
-absl::StatusOr<bool> Engine::TrackFromPreviousScan(
-    const SegmentScan& scan, const std::optional<Scan>& raw,
-    const std::optional<PoseWithCovariance>& odometry, const PointIndex& index,
-    PoseEstimate& estimate) {
+std::optional<PoseEstimate> Engine::StepFromPreviousScan(
+    const SegmentScan& scan, const std::optional<PoseWithCovariance>& odometry,
+    const PointIndex& index) const {
   if (!options_.track_between_references || options_.mode == EngineMode::kLocalizeOnly ||
-      !have_pose_ || index.empty() ||
-      previous_index_.empty() || !previous_scan_.has_value()) {
-    return false;
+      !have_pose_ || index.empty() || previous_index_.empty() || !previous_scan_.has_value()) {
+    return std::nullopt;
   }
-  const PoseEstimate step = VerifiedStep(scan, *previous_scan_, index, previous_index_, odometry);
+  PoseEstimate step = VerifiedStep(scan, *previous_scan_, index, previous_index_, odometry);
   if (step.ambiguous ||
       (step.status != PoseStatus::kComplete && step.status != PoseStatus::kPartial)) {
-    return false;
+    return std::nullopt;
   }
-  const PoseWithCovariance moved = Concatenate(pose_, {step.pose, step.covariance});  // (6.28)
   if (!odometry.has_value()) {
     // Without odometry nothing gated the step: a turn beyond max_track_turn_rad from the motion
     // model's (the last displacement's, or none) is the twin of a corridor seen from its other
     // end (a 180 degree view), not a motion.
     const double expected = last_motion_.has_value() ? last_motion_->phi() : 0.0;
     if (std::abs(NormalizeAngle(step.pose.phi() - expected)) > options_.max_track_turn_rad) {
-      return false;
+      return std::nullopt;
     }
   }
+  return step;
+}
+
+absl::StatusOr<bool> Engine::TrackFromPreviousScan(const SegmentScan& scan,
+                                                   const std::optional<Scan>& raw,
+                                                   const std::optional<PoseEstimate>& tracked,
+                                                   PoseEstimate& estimate) {
+  if (!tracked.has_value()) return false;
+  const PoseEstimate& step = *tracked;
+  const PoseWithCovariance moved = Concatenate(pose_, {step.pose, step.covariance});  // (6.28)
   if (step.status == PoseStatus::kComplete &&
       MaxTranslationSigma(moved.covariance) > options_.max_frame_sigma_m) {
     return false;  // beyond the frame's catchment area: the caller's new frame or rejoin
@@ -771,10 +784,25 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
                    [&](size_t a, size_t b) { return candidates[a].q > candidates[b].q; });
 
   if (order.empty()) {
-    absl::StatusOr<bool> tracked =
-        TrackFromPreviousScan(scan, raw, odometry_delta, index, estimate);
-    if (!tracked.ok()) return tracked.status();
-    if (*tracked) return estimate;
+    absl::StatusOr<bool> carried = TrackFromPreviousScan(
+        scan, raw, StepFromPreviousScan(scan, odometry_delta, index), estimate);
+    if (!carried.ok()) return carried.status();
+    if (*carried) return estimate;
+    // The scan's pose in the current frame as far as the odometry or the motion model know it.
+    std::optional<PoseWithCovariance> here;
+    if (have_pose_) here = Bridge(odometry_delta);
+    if (here.has_value() && odometry_delta.has_value() &&
+        MaxTranslationSigma(here->covariance) <= options_.max_frame_sigma_m) {
+      // The odometry bridges the scan (issue: a failed match neither freezes the pose nor opens
+      // a frame); its error model grows the covariance.
+      pose_ = *here;
+      estimate.status = PoseStatus::kPredicted;
+      estimate.frame = frame_;
+      estimate.pose = pose_.pose;
+      estimate.covariance = pose_.covariance;
+      last_status_ = PoseStatus::kPredicted;
+      return estimate;
+    }
     estimate.status = PoseStatus::kLost;
     if (have_pose_) {
       estimate.frame = frame_;
@@ -786,16 +814,27 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
       // Without an estimate every node was a reference already.
       if (have_pose_) {
         if (const std::optional<PoseHypothesis> place = Rejoin(scan, kNoFrame, refs)) {
-          if (absl::Status s = AdoptRejoined(scan, raw, *place, estimate); !s.ok()) return s;
+          // The way is measured only by the odometry here: the motion model is a guess.
+          const std::optional<PoseWithCovariance> way =
+              odometry_delta.has_value() ? here : std::nullopt;
+          if (absl::Status s = AdoptRejoined(scan, raw, *place, way, estimate); !s.ok()) {
+            return s;
+          }
           return estimate;
         }
       }
       // An unrecognized place: a new initial node and coordinate system (6.4.2, case 2), linked
-      // to the previous node.
+      // to the previous node, with the way the odometry measured when it did.
       const NodeId previous = last_node_;
+      const bool measured = here.has_value() && odometry_delta.has_value() &&
+                            previous != kNoNode && map_.FindNode(previous)->frame == frame_;
       absl::StatusOr<NodeId> id = AddNodeHere(scan, raw, /*new_frame=*/true, estimate);
       if (!id.ok()) return id.status();
-      if (absl::Status s = Link(previous, *id, /*topological=*/true, estimate); !s.ok()) return s;
+      if (absl::Status s = measured ? LinkAcrossFrames(previous, *here, *id, {}, estimate)
+                                    : Link(previous, *id, /*topological=*/true, estimate);
+          !s.ok()) {
+        return s;
+      }
       last_node_ = *id;
       have_pose_ = true;
       lost_complete_ = false;
@@ -909,15 +948,21 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
       // that already maps this place if there is one, else a new one.
       const std::optional<PoseHypothesis> place =
           node_worthy ? Rejoin(scan, frame_, {}) : std::nullopt;
+      const PoseWithCovariance here = pose_;
       if (place.has_value()) {
-        if (absl::Status s = AdoptRejoined(scan, raw, *place, estimate); !s.ok()) return s;
+        if (absl::Status s = AdoptRejoined(scan, raw, *place, here, estimate); !s.ok()) return s;
         return estimate;
       }
       if (node_worthy) {
         const NodeId previous = last_node_;
+        const bool measured = previous != kNoNode && map_.FindNode(previous)->frame == frame_;
         absl::StatusOr<NodeId> id = AddNodeHere(scan, raw, /*new_frame=*/true, estimate);
         if (!id.ok()) return id.status();
-        if (absl::Status s = Link(previous, *id, true, estimate); !s.ok()) return s;
+        if (absl::Status s = measured ? LinkAcrossFrames(previous, here, *id, {}, estimate)
+                                      : Link(previous, *id, true, estimate);
+            !s.ok()) {
+          return s;
+        }
         last_node_ = *id;
         estimate.frame = frame_;
         estimate.node = *id;
@@ -952,7 +997,9 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
         // Only older frames, so that two frames mapping the same rooms do not take turns.
         if (const std::optional<PoseHypothesis> place =
                 Rejoin(scan, frame_, {}, /*older_only=*/true)) {
-          if (absl::Status s = AdoptRejoined(scan, raw, *place, estimate); !s.ok()) return s;
+          if (absl::Status s = AdoptRejoined(scan, raw, *place, pose_, estimate); !s.ok()) {
+            return s;
+          }
           return estimate;
         }
         absl::StatusOr<NodeId> id = AddNodeHere(scan, raw, /*new_frame=*/false, estimate);

@@ -34,6 +34,12 @@ namespace panoloc::core {
 //                  re-established in a new frame, linked by a topological edge.
 //   kLocalizeOnly: against the given map, which is never changed; when lost, the next scan is
 //                  relocalized globally against every node.
+// In the map-based modes a scan that neither a reference nor the tracker places is bridged by the
+// odometry when it is given (kPredicted, in the same frame, while the pose's sigma stays within
+// max_frame_sigma_m), instead of losing the pose or opening a frame. An edge of kMapping into
+// another frame records the displacement measured on the way, by the laser or the odometry
+// (EdgeAttributes::measured; never the motion model's guess), which relates the frames for the
+// pose graph (core/loop_closure.h).
 //
 // Thread-compatible: one thread feeds scans; map() must not be read concurrently with Process.
 
@@ -282,8 +288,15 @@ class Engine {
   // Without odometry the step may turn at most max_track_turn_rad from the last displacement's.
   absl::StatusOr<bool> TrackFromPreviousScan(const SegmentScan& scan,
                                              const std::optional<Scan>& raw,
-                                             const std::optional<PoseWithCovariance>& odometry,
-                                             const PointIndex& index, PoseEstimate& estimate);
+                                             const std::optional<PoseEstimate>& tracked,
+                                             PoseEstimate& estimate);
+  // The tracker's step for TrackFromPreviousScan: the verified step from the previous scan
+  // (VerifiedStep, `index` the scan's points), when the tracker applies (kBestMatch, kMapping,
+  // an estimate at hand, points on both scans) and the step is complete or partial and
+  // unambiguous (and without odometry within max_track_turn_rad); relative to the previous scan.
+  std::optional<PoseEstimate> StepFromPreviousScan(
+      const SegmentScan& scan, const std::optional<PoseWithCovariance>& odometry,
+      const PointIndex& index) const;
   // The plausibility gate (5.1.2) with motion_gate_chi2 > 0 and an estimate at hand: the
   // odometry's prediction, or the last pose with the unknown motion's sigmas added; nullopt
   // otherwise.
@@ -322,9 +335,21 @@ class Engine {
   std::optional<PoseHypothesis> Rejoin(const SegmentScan& scan, FrameId skip_frame,
                                        const std::vector<NodeId>& tried,
                                        bool older_only = false) const;
-  // Continues in the frame of `place` (from Rejoin), linked from the previous node.
+  // Continues in the frame of `place` (from Rejoin), linked from the previous node; `here` is
+  // the scan's pose in the previous node's frame when known (the link then records the way).
   absl::Status AdoptRejoined(const SegmentScan& scan, const std::optional<Scan>& raw,
-                             const PoseHypothesis& place, PoseEstimate& estimate);
+                             const PoseHypothesis& place,
+                             const std::optional<PoseWithCovariance>& here,
+                             PoseEstimate& estimate);
+  // The current pose moved over a scan the laser could not place (engine_links.cc): by the
+  // odometry's displacement when given, else by the motion model (the last displacement, or
+  // standing still, with motion_sigma_m / motion_sigma_rad), (6.28)-(6.30).
+  PoseWithCovariance Bridge(const std::optional<PoseWithCovariance>& odometry) const;
+  // A topological edge from -> to between two frames (Link) that also records the displacement
+  // measured on the way (EdgeAttributes::measured): the scan at `here` in from's frame and at
+  // `there` in to's frame. Nothing when the edge exists.
+  absl::Status LinkAcrossFrames(NodeId from, const PoseWithCovariance& here, NodeId to,
+                                const PoseWithCovariance& there, PoseEstimate& estimate);
 
   EngineOptions options_;
   GraphMap map_;

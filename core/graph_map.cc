@@ -1,5 +1,7 @@
 #include "core/graph_map.h"
 
+#include <Eigen/Cholesky>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -69,6 +71,19 @@ std::string Edge::DebugString() const {
 absl::Status Validate(const EdgeAttributes& a) {
   if (a.length_m.has_value() && !(std::isfinite(*a.length_m) && *a.length_m >= 0.0)) {
     return absl::InvalidArgumentError("edge length_m must be finite and >= 0");
+  }
+  if (a.measured.has_value()) {
+    const MeasuredDisplacement& m = *a.measured;
+    const Eigen::Matrix3d& c = m.covariance;
+    if (!std::isfinite(m.T_from_to.x()) || !std::isfinite(m.T_from_to.y()) ||
+        !std::isfinite(m.T_from_to.phi()) || !c.allFinite()) {
+      return absl::InvalidArgumentError("edge measured displacement must be finite");
+    }
+    if ((c - c.transpose()).cwiseAbs().maxCoeff() > 1e-9 * (1.0 + c.cwiseAbs().maxCoeff()) ||
+        Eigen::LLT<Eigen::Matrix3d>(c).info() != Eigen::Success) {
+      return absl::InvalidArgumentError(
+          "edge measured covariance must be symmetric positive definite");
+    }
   }
   if (!IsKnownDirective(a.directive)) {
     return absl::InvalidArgumentError(

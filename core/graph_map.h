@@ -77,6 +77,13 @@ enum class TopologicalDirective : int {
   kGoStraight = 4,       // keep the bearing
 };
 
+// A displacement measured on the way between two nodes: X_from^-1 X_to with the covariance of
+// its (x, y, phi), metres and radians.
+struct MeasuredDisplacement {
+  Pose2 T_from_to;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Identity();
+};
+
 struct EdgeAttributes {
   EdgeKind kind = EdgeKind::kDirect;
   // kWaypoints only: intermediate positions, metres, in the frame of the source node. Non-empty
@@ -89,6 +96,12 @@ struct EdgeAttributes {
   // Approximate length of the path, metres, >= 0, when known (e.g. from odometry). Used as the
   // routing cost of edges whose length the node poses do not give (edges between frames).
   std::optional<double> length_m;
+  // The displacement from -> to as the engine measured it on the way, when it did. On an edge
+  // between two frames the nodes' poses (each in its own frame) do not give it, so the engine
+  // records what the laser, the odometry or its motion model made of the way from the source
+  // node to the target node; the loop-closure pass (core/loop_closure.h) joins the frames by
+  // it. Finite, with a symmetric positive definite covariance.
+  std::optional<MeasuredDisplacement> measured;
 };
 
 // A directed edge from -> to. At most one edge per ordered pair of nodes.

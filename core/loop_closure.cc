@@ -210,11 +210,40 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
     frame_pieces.Union(ia, ib);
     ++stats.sequential_constraints;
   };
+  // Edges between frames that carry the way the engine measured (EdgeAttributes::measured):
+  // constraints that relate the frames, and place them before any loop is found.
+  struct FrameLink {
+    NodeId from = kNoNode;
+    NodeId to = kNoNode;
+    Pose2 T_from_to;
+  };
+  std::vector<FrameLink> frame_links;
   for (const Edge& e : map.Edges()) {
     const Node* a = map.FindNode(e.from);
     const Node* b = map.FindNode(e.to);
-    if (a == nullptr || b == nullptr || a->frame != b->frame) continue;
+    if (a == nullptr || b == nullptr) continue;
     const auto key = std::minmax(e.from, e.to);
+    if (a->frame != b->frame) {
+      if (!e.attributes.measured.has_value() || !linked.insert({key.first, key.second}).second) {
+        continue;
+      }
+      PoseGraphEdge edge;
+      edge.from = a->id;
+      edge.to = b->id;
+      edge.T_from_to = e.attributes.measured->T_from_to;
+      edge.covariance = FloorCovariance(e.attributes.measured->covariance, options.min_sigma_m,
+                                        options.min_sigma_rad);
+      edge.kind = ConstraintKind::kSequential;
+      graph.edges.push_back(edge);
+      edge_loop.push_back(-1);
+      const int ia = table.index.at(a->id);
+      const int ib = table.index.at(b->id);
+      adjacency[ia].push_back(ib);
+      adjacency[ib].push_back(ia);
+      frame_links.push_back(FrameLink{a->id, b->id, edge.T_from_to});
+      ++stats.frame_links;
+      continue;
+    }
     if (!linked.insert({key.first, key.second}).second) continue;
     add_sequential(*a, *b);
   }
@@ -504,14 +533,19 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
     }
   }
 
-  // --- 4. Initial poses: frames placed breadth first by their first accepted constraint ---
+  // --- 4. Initial poses: frames placed breadth first by their first accepted constraint, the
+  // verified loops before the measured links ---
   {
     std::map<FrameId, Pose2> frame_pose;  // T_component_frame
+    std::vector<FrameLink> relations;
+    for (const LoopConstraint& loop : result.loops) {
+      if (loop.across_frames) relations.push_back(FrameLink{loop.from, loop.to, loop.T_from_to});
+    }
+    relations.insert(relations.end(), frame_links.begin(), frame_links.end());
     std::map<FrameId, std::vector<int>> frame_loops;
-    for (int l = 0; l < static_cast<int>(result.loops.size()); ++l) {
-      if (!result.loops[l].across_frames) continue;
-      frame_loops[map.FindNode(result.loops[l].from)->frame].push_back(l);
-      frame_loops[map.FindNode(result.loops[l].to)->frame].push_back(l);
+    for (int l = 0; l < static_cast<int>(relations.size()); ++l) {
+      frame_loops[map.FindNode(relations[l].from)->frame].push_back(l);
+      frame_loops[map.FindNode(relations[l].to)->frame].push_back(l);
     }
     for (FrameId root : map.FrameIds()) {
       if (frame_pose.count(root) > 0) continue;
@@ -521,7 +555,7 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
         const FrameId f = queue.front();
         queue.pop_front();
         for (int l : frame_loops[f]) {
-          const LoopConstraint& loop = result.loops[l];
+          const FrameLink& loop = relations[l];
           const Node& from = *map.FindNode(loop.from);
           const Node& to = *map.FindNode(loop.to);
           const Pose2 T_fromframe_toframe = from.pose * loop.T_from_to * to.pose.inverse();

@@ -140,6 +140,7 @@ struct LoopClosureStats {
   int nodes_without_points = 0;  // never candidates
   int sequential_constraints = 0;
   int frame_gap_constraints = 0;  // of those, joining the pieces of a frame (by id)
+  int frame_links = 0;  // edges between frames with a measured displacement (constraints too)
   // Candidates matched (within frames / across frames), and of them:
   int candidates_within = 0;
   int candidates_across = 0;

@@ -110,6 +110,21 @@ TEST(GraphMapTest, RejectsBadInput) {
   EXPECT_TRUE(map.AddEdge({1, 0, {}}).ok());  // the reverse direction is another edge
   EXPECT_EQ(map.num_edges(), 2);
   EXPECT_EQ(map.SetEdgeAttributes(1, 5, {}).code(), absl::StatusCode::kNotFound);
+  // A measured displacement must be finite with a positive definite covariance.
+  EdgeAttributes measured;
+  measured.measured = MeasuredDisplacement{Pose2(1.0, 0.0, 0.1), 1e-4 * Eigen::Matrix3d::Identity()};
+  EXPECT_TRUE(map.SetEdgeAttributes(0, 1, measured).ok());
+  ASSERT_TRUE(map.FindEdge(0, 1)->attributes.measured.has_value());
+  EXPECT_DOUBLE_EQ(map.FindEdge(0, 1)->attributes.measured->T_from_to.x(), 1.0);
+  EdgeAttributes singular = measured;
+  singular.measured->covariance(2, 2) = 0.0;
+  EXPECT_EQ(map.SetEdgeAttributes(0, 1, singular).code(), absl::StatusCode::kInvalidArgument);
+  EdgeAttributes asymmetric = measured;
+  asymmetric.measured->covariance(0, 1) = 1e-5;
+  EXPECT_EQ(map.SetEdgeAttributes(0, 1, asymmetric).code(), absl::StatusCode::kInvalidArgument);
+  EdgeAttributes infinite = measured;
+  infinite.measured->T_from_to = Pose2(INFINITY, 0.0, 0.0);
+  EXPECT_EQ(map.SetEdgeAttributes(1, 0, infinite).code(), absl::StatusCode::kInvalidArgument);
 }
 
 TEST_F(GraphMapQueryTest, ListsNodesOfAFrame) {
