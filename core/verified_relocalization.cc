@@ -1,14 +1,15 @@
 #include "core/verified_relocalization.h"
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <optional>
-
-#include <Eigen/Core>
+#include <tuple>
 
 #include "absl/base/internal/raw_logging.h"
 #include "absl/container/flat_hash_map.h"
 #include "core/dp_matcher.h"
+#include "core/place_signature.h"
 #include "core/pose2.h"
 #include "core/relative_localization.h"
 
@@ -43,14 +44,70 @@ void RaiseAlong(const Eigen::Vector2d& w_node, double node_phi, double min_sigma
   if (along < wanted) covariance.topLeftCorner<2, 2>() += (wanted - along) * w * w.transpose();
 }
 
+// Adds an accepted hypothesis; two refined to the same place are one, the better verified one
+// stays.
+void AddAccepted(VerifiedRelocalizationHypothesis v, const VerificationOptions& o,
+                 std::vector<VerifiedRelocalizationHypothesis>& accepted) {
+  auto same = std::find_if(accepted.begin(), accepted.end(),
+                           [&](const VerifiedRelocalizationHypothesis& a) {
+                             return Same(a.hypothesis, v.hypothesis, o);
+                           });
+  if (same == accepted.end()) {
+    accepted.push_back(std::move(v));
+  } else if (v.evidence.score > same->evidence.score) {
+    *same = std::move(v);
+  }
+}
+
+// Ranks the accepted hypotheses by verified score, sets the ambiguity flag and the confidence
+// from those scores, and keeps the best max_hypotheses.
+void RankVerified(std::vector<VerifiedRelocalizationHypothesis> accepted,
+                  const VerifiedRelocalizationOptions& options,
+                  VerifiedRelocalizationResult& result) {
+  std::stable_sort(
+      accepted.begin(), accepted.end(),
+      [](const VerifiedRelocalizationHypothesis& a, const VerifiedRelocalizationHypothesis& b) {
+        return a.evidence.score > b.evidence.score;
+      });
+  if (!accepted.empty()) {
+    const VerifiedRelocalizationHypothesis& best = accepted.front();
+    const double s1 = best.evidence.score;
+    double s2 = 0.0;  // the best distinct runner-up's score
+    for (size_t i = 1; i < accepted.size(); ++i) {
+      if (Distinct(best.hypothesis, accepted[i].hypothesis, options.verification)) {
+        s2 = std::max(0.0, accepted[i].evidence.score);
+        break;
+      }
+    }
+    // A weak best (few inliers) is no confident answer either: the right place may be among
+    // the nodes that were not searched, and nothing at hand contradicts the best.
+    result.ambiguous =
+        (s2 > 0.0 && s2 >= options.ambiguity_ratio * s1) || s1 < options.min_confident_score;
+    if (!result.ambiguous && s1 > 0.0) {
+      const double margin = 1.0 - s2 / s1;
+      result.confidence = std::clamp(margin / options.confidence_full_margin, 0.0, 1.0);
+    }
+  }
+  if (static_cast<int>(accepted.size()) > options.max_hypotheses) {
+    accepted.resize(options.max_hypotheses);
+  }
+  result.hypotheses = std::move(accepted);
+}
+
 }  // namespace
 
 absl::Status Validate(const VerifiedRelocalizationOptions& o) {
   if (absl::Status s = Validate(o.relocalization); !s.ok()) return s;
   if (absl::Status s = Validate(o.verification); !s.ok()) return s;
   if (o.max_hypotheses < 1) return absl::InvalidArgumentError("max_hypotheses must be >= 1");
+  if (o.max_candidates < 0 || o.max_verified < 0) {
+    return absl::InvalidArgumentError("max_candidates and max_verified must be >= 0");
+  }
   if (!(o.ambiguity_ratio > 0.0 && o.ambiguity_ratio <= 1.0)) {
     return absl::InvalidArgumentError("ambiguity_ratio must be in (0, 1]");
+  }
+  if (!(o.min_confident_score >= 0.0) || !std::isfinite(o.min_confident_score)) {
+    return absl::InvalidArgumentError("min_confident_score must be finite and >= 0");
   }
   if (!(o.confidence_full_margin > 0.0 && o.confidence_full_margin <= 1.0)) {
     return absl::InvalidArgumentError("confidence_full_margin must be in (0, 1]");
@@ -103,49 +160,112 @@ VerifiedRelocalizationResult VerifyRelocalization(const SegmentScan& scan, const
       RaiseAlong(Eigen::Vector2d(-d.y(), d.x()), node->pose.phi(),
                  localization.max_translation_sigma_m, v.hypothesis.covariance);
     }
-    // Two DP hypotheses refined to the same place are one; the better verified one stays.
-    auto same = std::find_if(accepted.begin(), accepted.end(),
-                             [&](const VerifiedRelocalizationHypothesis& a) {
-                               return Same(a.hypothesis, v.hypothesis, vo);
-                             });
-    if (same == accepted.end()) {
-      accepted.push_back(std::move(v));
-    } else if (v.evidence.score > same->evidence.score) {
-      *same = std::move(v);
-    }
+    AddAccepted(std::move(v), vo, accepted);
   }
-  std::stable_sort(accepted.begin(), accepted.end(),
-                   [](const VerifiedRelocalizationHypothesis& a,
-                      const VerifiedRelocalizationHypothesis& b) {
-                     return a.evidence.score > b.evidence.score;
-                   });
-  if (!accepted.empty()) {
-    const VerifiedRelocalizationHypothesis& best = accepted.front();
-    const double s1 = best.evidence.score;
-    double s2 = 0.0;  // the best distinct runner-up's score
-    for (size_t i = 1; i < accepted.size(); ++i) {
-      if (Distinct(best.hypothesis, accepted[i].hypothesis, vo)) {
-        s2 = std::max(0.0, accepted[i].evidence.score);
-        break;
-      }
-    }
-    result.ambiguous = s2 > 0.0 && s2 >= options.ambiguity_ratio * s1;
-    if (!result.ambiguous && s1 > 0.0) {
-      const double margin = 1.0 - s2 / s1;
-      result.confidence = std::clamp(margin / options.confidence_full_margin, 0.0, 1.0);
-    }
-  }
-  if (static_cast<int>(accepted.size()) > options.max_hypotheses) {
-    accepted.resize(options.max_hypotheses);
-  }
-  result.hypotheses = std::move(accepted);
+  RankVerified(std::move(accepted), options, result);
   return result;
 }
 
 VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const GraphMap& map,
                                                 const VerifiedRelocalizationOptions& options) {
   ABSL_RAW_CHECK(Validate(options).ok(), "invalid VerifiedRelocalizationOptions");
-  return VerifyRelocalization(scan, map, Relocalize(scan, map, options.relocalization), options);
+  VerifiedRelocalizationResult result;
+  const std::vector<NodeId> ids = map.NodeIds();
+  result.map_nodes = static_cast<int>(ids.size());
+  if (scan.points.empty() || scan.segments.empty() || ids.empty()) return result;
+  const VerificationOptions& vo = options.verification;
+  const RelocalizationOptions& ro = options.relocalization;
+
+  // The candidates: the nodes of the highest place signature scores, ties in node order.
+  const PlaceSignature query = ComputePlaceSignature(scan, ro.signature);
+  std::vector<std::pair<double, int>> scored;
+  scored.reserve(ids.size());
+  for (size_t k = 0; k < ids.size(); ++k) {
+    const Node& node = *map.FindNode(ids[k]);
+    if (node.scan.points.empty()) continue;
+    scored.emplace_back(
+        PlaceSignatureScore(query, ComputePlaceSignature(node.scan, ro.signature), ro.signature),
+        static_cast<int>(k));
+  }
+  const size_t keep = options.max_candidates > 0
+                          ? std::min(scored.size(), static_cast<size_t>(options.max_candidates))
+                          : scored.size();
+  std::partial_sort(scored.begin(), scored.begin() + keep, scored.end(),
+                    [](const auto& a, const auto& b) {
+                      return a.first > b.first || (a.first == b.first && a.second < b.second);
+                    });
+  scored.resize(keep);
+
+  // Each candidate by the DP alone (no floor shared across references: a right node whose Q is
+  // well below a wrong one's is still searched to the end), with the more and weaker hypotheses
+  // that verification wants (VerificationOptions::dp_hypotheses), each verified; a hypothesis
+  // whose segments fail to localize it comes in with its lock's transform, which the
+  // refinement corrects (VerifyMatch).
+  MatcherOptions matcher = ro.matcher;
+  matcher.prior.reset();
+  matcher.max_hypotheses = std::max(matcher.max_hypotheses, vo.dp_hypotheses);
+  matcher.min_hypothesis_ratio = std::min(matcher.min_hypothesis_ratio, vo.dp_hypothesis_ratio);
+  std::vector<MatchResult> dp(scored.size());
+  // (Q, candidate, hypothesis): the DP's hypotheses over all candidates.
+  std::vector<std::tuple<double, int, int>> all;
+  for (size_t c = 0; c < scored.size(); ++c) {
+    const Node& node = *map.FindNode(ids[scored[c].second]);
+    dp[c] = MatchScans(scan, node.scan, matcher);
+    ++result.nodes_matched;
+    for (size_t i = 0; i < dp[c].hypotheses.size(); ++i) {
+      const double q = dp[c].hypotheses[i].q;
+      all.emplace_back(q, static_cast<int>(c), static_cast<int>(i));
+    }
+  }
+  // The best max_verified of them by Q (5.5), ties in candidate order, are verified.
+  const size_t verify = options.max_verified > 0
+                            ? std::min(all.size(), static_cast<size_t>(options.max_verified))
+                            : all.size();
+  std::partial_sort(all.begin(), all.begin() + verify, all.end(), [](const auto& a, const auto& b) {
+    return std::get<0>(a) > std::get<0>(b) ||
+           (std::get<0>(a) == std::get<0>(b) &&
+            std::tie(std::get<1>(a), std::get<2>(a)) < std::tie(std::get<1>(b), std::get<2>(b)));
+  });
+  std::vector<MatchResult> chosen(scored.size());
+  for (size_t j = 0; j < verify; ++j) {
+    const auto& [key, c, i] = all[j];
+    chosen[c].hypotheses.push_back(dp[c].hypotheses[i]);
+  }
+  const PointIndex scan_index(scan.points, vo.points);
+  std::vector<VerifiedRelocalizationHypothesis> accepted;
+  for (size_t c = 0; c < scored.size(); ++c) {
+    if (chosen[c].empty()) continue;
+    const Node& node = *map.FindNode(ids[scored[c].second]);
+    const PointIndex node_index(node.scan.points, vo.points);
+    const VerifiedMatch verified = VerifyMatch(scan, node.scan, scan_index, node_index, chosen[c],
+                                               std::nullopt, vo, matcher.localization);
+    for (size_t i = 0; i < verified.hypotheses.size(); ++i) {
+      const VerifiedHypothesis& h = verified.hypotheses[i];
+      ++result.verified;
+      if (!h.accepted) {
+        ++result.rejected;
+        continue;
+      }
+      VerifiedRelocalizationHypothesis v;
+      v.evidence = h.evidence;
+      v.dp_rank = static_cast<int>(i);
+      PoseHypothesis& p = v.hypothesis;
+      p.node = node.id;
+      p.frame = node.frame;
+      // (6.28)-(6.30): the node's pose and covariance, then the verified displacement.
+      const PoseWithCovariance X =
+          Concatenate({node.pose, node.covariance}, {h.relative.T_ref_test, h.relative.covariance});
+      p.pose = X.pose;
+      p.covariance = X.covariance;
+      p.status = h.relative.status;
+      p.q = h.q;
+      const int smaller = std::min(scan.size(), node.scan.size());
+      p.similarity = smaller > 0 ? h.q / smaller : 0.0;
+      AddAccepted(std::move(v), vo, accepted);
+    }
+  }
+  RankVerified(std::move(accepted), options, result);
+  return result;
 }
 
 }  // namespace panoloc::core

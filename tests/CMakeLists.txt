@@ -31,6 +31,7 @@ panoloc_add_test(core_test
     core/render_testing.cc
     core/segment_extractor_test.cc
     core/verified_match_test.cc
+    core/verified_relocalization_test.cc
   LIBS panoloc::core panoloc::hw
 )
 

@@ -23,8 +23,8 @@ double Percent(int part, int whole) { return whole > 0 ? 100.0 * part / whole : 
 // The value at rank ceil(q n) - 1 of the sorted values (as eval_map's p95); 0 when empty.
 double Quantile(std::vector<double> values, double q) {
   if (values.empty()) return 0.0;
-  const size_t rank = static_cast<size_t>(
-      std::max(0.0, std::ceil(q * static_cast<double>(values.size())) - 1.0));
+  const size_t rank =
+      static_cast<size_t>(std::max(0.0, std::ceil(q * static_cast<double>(values.size())) - 1.0));
   std::nth_element(values.begin(), values.begin() + rank, values.end());
   return values[rank];
 }
@@ -79,9 +79,7 @@ core::RelocalizationOptions RelocalizationOptionsForSensor(const core::SensorInf
 core::VerifiedRelocalizationOptions VerifiedRelocalizationOptionsForSensor(
     const core::SensorInfo& sensor) {
   core::VerifiedRelocalizationOptions options;
-  const int verified = options.relocalization.max_hypotheses;
   options.relocalization = RelocalizationOptionsForSensor(sensor);
-  options.relocalization.max_hypotheses = verified;
   options.verification =
       core::EngineOptionsForSensor(sensor, core::EngineMode::kMapping).verification;
   return options;

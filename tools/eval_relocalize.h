@@ -54,9 +54,9 @@ struct ScoredHypothesis {
 
 // One query as scored.
 struct QueryRow {
-  int keyframe = 0;        // index of the query keyframe in the log
-  int hypotheses = 0;      // returned (0: no answer)
-  bool ambiguous = false;  // the result's flag
+  int keyframe = 0;         // index of the query keyframe in the log
+  int hypotheses = 0;       // returned (0: no answer)
+  bool ambiguous = false;   // the result's flag
   double confidence = 0.0;  // the verified result's (0 for the DP's)
   // Rank (0-based) of the first hypothesis within kLooseTolerance, -1 if none.
   int right_rank = -1;
@@ -76,12 +76,12 @@ QueryRow ScoreQuery(const std::vector<ScoredHypothesis>& hypotheses, const core:
 // The summary of a set of queries.
 struct RelocalizationScore {
   int queries = 0;
-  int answered = 0;      // with at least one hypothesis
-  int right_at_1 = 0;    // the first hypothesis within 10 cm / 3 degrees
-  int right_at_1_tight = 0;  // ... within 5 cm / 2 degrees
-  int right_at_k = 0;    // any returned hypothesis within 10 cm / 3 degrees
-  int confident = 0;     // answered and not flagged ambiguous
-  int confident_right = 0;  // of those, the first hypothesis right (10 cm / 3 degrees)
+  int answered = 0;            // with at least one hypothesis
+  int right_at_1 = 0;          // the first hypothesis within 10 cm / 3 degrees
+  int right_at_1_tight = 0;    // ... within 5 cm / 2 degrees
+  int right_at_k = 0;          // any returned hypothesis within 10 cm / 3 degrees
+  int confident = 0;           // answered and not flagged ambiguous
+  int confident_right = 0;     // of those, the first hypothesis right (10 cm / 3 degrees)
   double median_time_s = 0.0;  // per query, wall clock, informational
   double p90_time_s = 0.0;
 
@@ -111,7 +111,7 @@ struct RelocalizeReport {
   int map_keyframes = 0;  // the even ones, given to MAPPING
   int nodes = 0;
   int frames = 0;
-  int hypotheses_per_query = 0;  // at most this many returned (k of recall@k)
+  int hypotheses_per_query = 0;         // at most this many returned (k of recall@k)
   std::vector<QueryRow> dp_rows;        // core::Relocalize
   std::vector<QueryRow> verified_rows;  // core::RelocalizeVerified (empty without verify)
   RelocalizationScore dp;

@@ -1,11 +1,11 @@
 #include "tools/eval_relocalize.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <map>
 #include <string>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "hw/carmen_log.h"
 #include "tools/eval_args.h"
@@ -26,8 +26,8 @@ TEST(ParseRelocalizeCommandTest, DefaultsAndFlags) {
   EXPECT_TRUE(command->options.verify);
   EXPECT_FALSE(command->json);
 
-  command = ParseRelocalizeCommand({"--stride=2", "b", "--max-scans", "40", "--json",
-                                    "--no_verify"});
+  command =
+      ParseRelocalizeCommand({"--stride=2", "b", "--max-scans", "40", "--json", "--no_verify"});
   ASSERT_TRUE(command.ok()) << command.status();
   EXPECT_EQ(command->log, "b");
   EXPECT_EQ(command->options.stride, 2);
@@ -77,8 +77,8 @@ class ScoreQueryTest : public testing::Test {
 
 TEST_F(ScoreQueryTest, ScoresTheRelativePoseFromTheHypothesisNode) {
   // The truth in frame 0, found through node 1 and through node 0 (both right); off by 7 cm.
-  const core::Pose2 truth_in_frame0 = core::Pose2(2.0, 0.0, 90.0 * kDeg) *
-                                      core::Pose2(1.0, 0.0, 10.0 * kDeg);
+  const core::Pose2 truth_in_frame0 =
+      core::Pose2(2.0, 0.0, 90.0 * kDeg) * core::Pose2(1.0, 0.0, 10.0 * kDeg);
   const core::Pose2 off = truth_in_frame0 * core::Pose2(0.07, 0.0, 0.0);
   QueryRow row = ScoreQuery({{1, truth_in_frame0}}, map_, reference_, query_);
   EXPECT_EQ(row.hypotheses, 1);
@@ -92,11 +92,11 @@ TEST_F(ScoreQueryTest, ScoresTheRelativePoseFromTheHypothesisNode) {
 }
 
 TEST_F(ScoreQueryTest, AWrongFirstHypothesisAndARightSecondOneIsRecallAtKOnly) {
-  const core::Pose2 truth_in_frame0 = core::Pose2(2.0, 0.0, 90.0 * kDeg) *
-                                      core::Pose2(1.0, 0.0, 10.0 * kDeg);
+  const core::Pose2 truth_in_frame0 =
+      core::Pose2(2.0, 0.0, 90.0 * kDeg) * core::Pose2(1.0, 0.0, 10.0 * kDeg);
   // The same local pose read in frame 1 (node 2's keyframe is elsewhere): wrong.
-  const QueryRow row = ScoreQuery({{2, truth_in_frame0}, {1, truth_in_frame0 * core::Pose2(
-                                                                0.0, 0.0, 4.0 * kDeg)},
+  const QueryRow row = ScoreQuery({{2, truth_in_frame0},
+                                   {1, truth_in_frame0 * core::Pose2(0.0, 0.0, 4.0 * kDeg)},
                                    {1, truth_in_frame0}},
                                   map_, reference_, query_);
   EXPECT_EQ(row.hypotheses, 3);
@@ -111,7 +111,7 @@ TEST_F(ScoreQueryTest, AWrongFirstHypothesisAndARightSecondOneIsRecallAtKOnly) {
 TEST(SummarizeTest, CountsRecallConfidenceAndPrecision) {
   std::vector<QueryRow> rows(5);
   rows[0].hypotheses = 1, rows[0].right_rank = 0, rows[0].right_tight = true;  // confident, right
-  rows[1].hypotheses = 2, rows[1].right_rank = 1;                               // confident, wrong
+  rows[1].hypotheses = 2, rows[1].right_rank = 1;                              // confident, wrong
   rows[2].hypotheses = 2, rows[2].right_rank = 0, rows[2].ambiguous = true;
   rows[3].hypotheses = 1, rows[3].right_rank = -1, rows[3].ambiguous = true;
   rows[4].hypotheses = 0;  // no answer
@@ -149,8 +149,7 @@ TEST(CalibrationBinsTest, BinsAnsweredQueriesByConfidence) {
 
 TEST(EvaluateRelocalizationTest, RejectsBadOptionsAndEmptyLogs) {
   hw::CarmenLog empty;
-  EXPECT_EQ(EvaluateRelocalization(empty, {}).status().code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(EvaluateRelocalization(empty, {}).status().code(), absl::StatusCode::kInvalidArgument);
   RelocalizeOptions zero_stride;
   zero_stride.stride = 0;
   EXPECT_THAT(std::string(Validate(zero_stride).message()), HasSubstr("--stride"));
@@ -161,7 +160,8 @@ TEST(EvaluateRelocalizationTest, RejectsBadOptionsAndEmptyLogs) {
 
 struct ExcerptCase {
   const char* file;
-  // Lower bounds, a few queries below what was measured (README).
+  // Lower bounds, a few queries below what was measured with stride 1 (intel 76.7 % / 100 % of
+  // 15 confident, ACES 43.3 % / 83.3 % of 6, Freiburg 079 100 % / 100 % of 30).
   double min_verified_recall_at_1_pct;
   double min_verified_confident_precision_pct;
 };
@@ -201,8 +201,8 @@ TEST_P(RelocalizeExcerptTest, VerifiedAnswersAreRightAgainstTheReference) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Excerpts, RelocalizeExcerptTest,
-                         testing::Values(ExcerptCase{"intel-excerpt.log.gz", 60.0, 85.0},
-                                         ExcerptCase{"aces-excerpt.log.gz", 30.0, 45.0},
+                         testing::Values(ExcerptCase{"intel-excerpt.log.gz", 70.0, 99.0},
+                                         ExcerptCase{"aces-excerpt.log.gz", 36.0, 75.0},
                                          ExcerptCase{"freiburg-079-excerpt.log.gz", 95.0, 99.0}));
 
 TEST(EvaluateRelocalizationTest, NoVerifyScoresTheDpOnly) {
