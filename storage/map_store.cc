@@ -1,5 +1,6 @@
 #include "storage/map_store.h"
 
+#include <array>
 #include <chrono>
 #include <iterator>
 #include <map>
@@ -220,10 +221,19 @@ absl::Status MapStore::WriteEdge(MapId map, const core::Edge& edge) {
     PANOLOC_ASSIGN_OR_RETURN(
         StatementRef stmt,
         db_->Prepare("INSERT INTO edges(map_id, from_node, to_node, kind, bearing_rad, "
-                     "directive, length_m) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7) "
+                     "directive, length_m, measured_x_m, measured_y_m, measured_phi_rad, "
+                     "measured_c_xx, measured_c_xy, measured_c_xphi, measured_c_yy, "
+                     "measured_c_yphi, measured_c_phiphi) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, "
+                     "?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16) "
                      "ON CONFLICT(map_id, from_node, to_node) DO UPDATE SET kind = "
                      "excluded.kind, bearing_rad = excluded.bearing_rad, directive = "
-                     "excluded.directive, length_m = excluded.length_m"));
+                     "excluded.directive, length_m = excluded.length_m, measured_x_m = "
+                     "excluded.measured_x_m, measured_y_m = excluded.measured_y_m, "
+                     "measured_phi_rad = excluded.measured_phi_rad, measured_c_xx = "
+                     "excluded.measured_c_xx, measured_c_xy = excluded.measured_c_xy, "
+                     "measured_c_xphi = excluded.measured_c_xphi, measured_c_yy = "
+                     "excluded.measured_c_yy, measured_c_yphi = excluded.measured_c_yphi, "
+                     "measured_c_phiphi = excluded.measured_c_phiphi"));
     PANOLOC_RETURN_IF_ERROR(stmt->BindInt64(1, map));
     PANOLOC_RETURN_IF_ERROR(stmt->BindInt64(2, edge.from));
     PANOLOC_RETURN_IF_ERROR(stmt->BindInt64(3, edge.to));
@@ -232,6 +242,18 @@ absl::Status MapStore::WriteEdge(MapId map, const core::Edge& edge) {
     PANOLOC_RETURN_IF_ERROR(stmt->BindInt64(6, static_cast<int>(a.directive)));
     PANOLOC_RETURN_IF_ERROR(a.length_m.has_value() ? stmt->BindDouble(7, *a.length_m)
                                                    : stmt->BindNull(7));
+    // The measured displacement: x, y, phi, then the covariance's upper triangle row by row.
+    std::array<std::optional<double>, 9> measured;
+    if (a.measured.has_value()) {
+      const core::Pose2& t = a.measured->T_from_to;
+      const Eigen::Matrix3d& c = a.measured->covariance;
+      measured = {t.x(),   t.y(),   t.phi(), c(0, 0), c(0, 1),
+                  c(0, 2), c(1, 1), c(1, 2), c(2, 2)};
+    }
+    for (int k = 0; k < 9; ++k) {
+      PANOLOC_RETURN_IF_ERROR(measured[k].has_value() ? stmt->BindDouble(8 + k, *measured[k])
+                                                      : stmt->BindNull(8 + k));
+    }
     PANOLOC_RETURN_IF_ERROR(Annotate(stmt->Run(), name));
   }
   {
@@ -430,8 +452,11 @@ absl::StatusOr<core::GraphMap> MapStore::LoadMap(MapId map, const LoadOptions& o
     }
     PANOLOC_ASSIGN_OR_RETURN(
         StatementRef stmt,
-        db_->Prepare("SELECT from_node, to_node, kind, bearing_rad, directive, length_m FROM "
-                     "edges WHERE map_id = ?1 ORDER BY from_node, to_node"));
+        db_->Prepare("SELECT from_node, to_node, kind, bearing_rad, directive, length_m, "
+                     "measured_x_m, measured_y_m, measured_phi_rad, measured_c_xx, "
+                     "measured_c_xy, measured_c_xphi, measured_c_yy, measured_c_yphi, "
+                     "measured_c_phiphi FROM edges WHERE map_id = ?1 "
+                     "ORDER BY from_node, to_node"));
     PANOLOC_RETURN_IF_ERROR(stmt->BindInt64(1, map));
     while (true) {
       PANOLOC_ASSIGN_OR_RETURN(bool row, stmt->Step());
@@ -443,6 +468,20 @@ absl::StatusOr<core::GraphMap> MapStore::LoadMap(MapId map, const LoadOptions& o
       edge.attributes.bearing_rad = stmt->ColumnDouble(3);
       edge.attributes.directive = static_cast<core::TopologicalDirective>(stmt->ColumnInt64(4));
       if (!stmt->ColumnIsNull(5)) edge.attributes.length_m = stmt->ColumnDouble(5);
+      int measured_columns = 0;
+      for (int k = 6; k < 15; ++k) measured_columns += stmt->ColumnIsNull(k) ? 0 : 1;
+      if (measured_columns == 9) {
+        const auto v = [&](int k) { return stmt->ColumnDouble(k); };
+        core::MeasuredDisplacement m;
+        m.T_from_to = core::Pose2(v(6), v(7), v(8));
+        m.covariance << v(9), v(10), v(11),  //
+            v(10), v(12), v(13),             //
+            v(11), v(13), v(14);
+        edge.attributes.measured = m;
+      } else if (measured_columns != 0) {
+        return corrupt(absl::DataLossError("a measured displacement with missing values"),
+                       absl::StrCat("edge ", edge.from, " -> ", edge.to));
+      }
       if (auto it = waypoints.find({edge.from, edge.to}); it != waypoints.end()) {
         edge.attributes.waypoints = std::move(it->second);
       }

@@ -27,7 +27,9 @@ namespace panoloc::storage {
 //   scans(map_id, node_id -> nodes, kind (0 = SegmentScan, 1 = raw Scan), format_version, data
 //         (see scan_codec.h); PK (map_id, node_id, kind))
 //   edges(map_id, from_node -> nodes, to_node -> nodes, kind (core::EdgeKind), bearing_rad,
-//         directive (core::TopologicalDirective), length_m NULL; PK (map_id, from_node, to_node))
+//         directive (core::TopologicalDirective), length_m NULL, since version 4 the measured
+//         displacement measured_x_m, measured_y_m, measured_phi_rad, measured_c_xx ...
+//         measured_c_phiphi (upper triangle), all NULL or none; PK (map_id, from_node, to_node))
 //   edge_waypoints(map_id, from_node, to_node -> edges, seq, x_m, y_m; PK (..., seq))
 // Every reference cascades on delete. Enum values on disk are those of core and never change.
 // The schema is created and upgraded by ordered migrations keyed on PRAGMA user_version, each in

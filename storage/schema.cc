@@ -135,6 +135,21 @@ ALTER TABLE jobs ADD COLUMN n_predicted INTEGER NOT NULL DEFAULT 0;
 ALTER TABLE jobs ADD COLUMN n_ambiguous INTEGER NOT NULL DEFAULT 0;
 )sql";
 
+// Schema version 4: an edge may carry the displacement the engine measured on the way
+// (core::EdgeAttributes::measured): x, y, phi and the upper triangle of its covariance, all NULL
+// on edges without one (every edge of an earlier version).
+constexpr char kSchemaV4[] = R"sql(
+ALTER TABLE edges ADD COLUMN measured_x_m REAL;
+ALTER TABLE edges ADD COLUMN measured_y_m REAL;
+ALTER TABLE edges ADD COLUMN measured_phi_rad REAL;
+ALTER TABLE edges ADD COLUMN measured_c_xx REAL;
+ALTER TABLE edges ADD COLUMN measured_c_xy REAL;
+ALTER TABLE edges ADD COLUMN measured_c_xphi REAL;
+ALTER TABLE edges ADD COLUMN measured_c_yy REAL;
+ALTER TABLE edges ADD COLUMN measured_c_yphi REAL;
+ALTER TABLE edges ADD COLUMN measured_c_phiphi REAL;
+)sql";
+
 struct Migration {
   int to_version;
   const char* sql;
@@ -144,6 +159,7 @@ constexpr Migration kMigrations[] = {
     {1, kSchemaV1},
     {2, kSchemaV2},
     {3, kSchemaV3},
+    {4, kSchemaV4},
 };
 static_assert(std::size(kMigrations) == kStoreSchemaVersion);
 

@@ -316,7 +316,7 @@ TEST(JobStoreTest, MigratesVersion2FileInPlaceKeepingItsData) {
   auto store = JobStore::Open(path);
   ASSERT_TRUE(store.ok()) << store.status();
   EXPECT_EQ(*(*store)->database()->QueryInt64("PRAGMA user_version"), kStoreSchemaVersion);
-  EXPECT_EQ(kStoreSchemaVersion, 3);
+  EXPECT_GE(kStoreSchemaVersion, 3);
   absl::StatusOr<JobInfo> done = (*store)->GetJob(7);
   ASSERT_TRUE(done.ok()) << done.status();
   EXPECT_EQ(done->state, JobState::kDone);

@@ -40,6 +40,11 @@ core::GraphMap MakeGraph() {
   corridor.bearing_rad = 1.25;
   corridor.directive = core::TopologicalDirective::kFollowWallLeft;
   corridor.length_m = 7.5;
+  Eigen::Matrix3d way;
+  way << 4e-2, 1e-3, 2e-4,  //
+      1e-3, 9e-2, -3e-4,    //
+      2e-4, -3e-4, 1e-3;
+  corridor.measured = core::MeasuredDisplacement{core::Pose2(6.5, -1.25, 0.75), way};
   EXPECT_TRUE(graph.AddEdge({2, 3, corridor}).ok());
   EXPECT_TRUE(graph.AddEdge({3, 4, {}}).ok());
   EXPECT_TRUE(graph.AddEdge({4, 3, {}}).ok());
@@ -83,6 +88,14 @@ void ExpectSameGraph(const core::GraphMap& a, const core::GraphMap& b, bool with
     EXPECT_EQ(ea[i].attributes.bearing_rad, eb[i].attributes.bearing_rad);
     EXPECT_EQ(ea[i].attributes.directive, eb[i].attributes.directive);
     EXPECT_EQ(ea[i].attributes.length_m, eb[i].attributes.length_m);
+    ASSERT_EQ(ea[i].attributes.measured.has_value(), eb[i].attributes.measured.has_value());
+    if (ea[i].attributes.measured.has_value()) {
+      const core::MeasuredDisplacement& x = *ea[i].attributes.measured;
+      const core::MeasuredDisplacement& y = *eb[i].attributes.measured;
+      EXPECT_EQ(x.T_from_to.translation(), y.T_from_to.translation());
+      EXPECT_EQ(x.T_from_to.phi(), y.T_from_to.phi());
+      EXPECT_EQ(x.covariance, y.covariance);
+    }
   }
 }
 
@@ -113,6 +126,61 @@ TEST(MapStoreTest, ReopeningDoesNotMigrateAgain) {
   std::unique_ptr<MapStore> store = OpenStore(path);
   ASSERT_NE(store, nullptr);
   EXPECT_TRUE(store->FindMap("lab").ok());
+}
+
+// A map file as a version-3 build left it (edges without a measured displacement) is migrated in
+// place: its map loads unchanged, and a measured displacement written afterwards is kept.
+TEST(MapStoreTest, MigratesVersion3MapInPlace) {
+  const std::string path = TempDbPath("v3");
+  const core::Node origin = MakeNode(0, 0, 0.0, 0);
+  const core::Node next = MakeNode(1, 0, 1.0, 1);
+  {
+    absl::StatusOr<std::unique_ptr<Database>> db = OpenStoreDatabaseAtVersionForTesting(path, 3);
+    ASSERT_TRUE(db.ok()) << db.status();
+    ASSERT_TRUE((*db)
+                    ->Execute("INSERT INTO maps(map_id, name, created_unix_s) VALUES (1, 'lab', 5);"
+                              "INSERT INTO frames(map_id, frame_id, label) VALUES (1, 0, 'hall');"
+                              "INSERT INTO nodes VALUES (1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0),"
+                              "(1, 1, 0, 1.0, 0, 0, 1e-4, 0, 0, 1e-4, 0, 1e-6, 1.0);"
+                              "INSERT INTO edges(map_id, from_node, to_node, kind, bearing_rad, "
+                              "directive, length_m) VALUES (1, 0, 1, 0, 0, 0, NULL);")
+                    .ok());
+    for (const core::Node* node : {&origin, &next}) {
+      absl::StatusOr<StatementRef> stmt = (*db)->Prepare(
+          "INSERT INTO scans(map_id, node_id, kind, format_version, data) VALUES (1, ?1, 0, ?2, "
+          "?3)");
+      ASSERT_TRUE(stmt.ok()) << stmt.status();
+      ASSERT_TRUE((*stmt)->BindInt64(1, node->id).ok());
+      ASSERT_TRUE((*stmt)->BindInt64(2, kScanBlobVersion).ok());
+      ASSERT_TRUE((*stmt)->BindBlob(3, EncodeSegmentScan(node->scan)).ok());
+      ASSERT_TRUE((*stmt)->Run().ok());
+    }
+    // The version-3 table has no place for a measured displacement.
+    EXPECT_FALSE((*db)->Execute("SELECT measured_x_m FROM edges").ok());
+  }
+  std::unique_ptr<MapStore> store = OpenStore(path);
+  ASSERT_NE(store, nullptr);
+  EXPECT_EQ(*store->database()->QueryInt64("PRAGMA user_version"), kStoreSchemaVersion);
+  absl::StatusOr<core::GraphMap> loaded = store->LoadMap(1);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  ASSERT_EQ(loaded->num_nodes(), 2);
+  ASSERT_TRUE(loaded->HasEdge(0, 1));
+  EXPECT_FALSE(loaded->FindEdge(0, 1)->attributes.measured.has_value());
+  EXPECT_EQ(loaded->FindNode(1)->pose.x(), 1.0);
+  ASSERT_EQ(loaded->FindNode(1)->scan.size(), next.scan.size());
+
+  core::EdgeAttributes measured;
+  measured.measured =
+      core::MeasuredDisplacement{core::Pose2(1.0, 0.0, 0.0), 1e-4 * Eigen::Matrix3d::Identity()};
+  ASSERT_TRUE(store->SaveEdge(1, core::Edge{0, 1, measured}).ok());
+  absl::StatusOr<core::GraphMap> again = store->LoadMap(1);
+  ASSERT_TRUE(again.ok()) << again.status();
+  ASSERT_TRUE(again->FindEdge(0, 1)->attributes.measured.has_value());
+  EXPECT_EQ(again->FindEdge(0, 1)->attributes.measured->covariance,
+            1e-4 * Eigen::Matrix3d::Identity());
+  // A row with only part of a measured displacement is corrupt.
+  ASSERT_TRUE(store->database()->Execute("UPDATE edges SET measured_c_yy = NULL").ok());
+  EXPECT_EQ(store->LoadMap(1).status().code(), absl::StatusCode::kDataLoss);
 }
 
 TEST(MapStoreTest, RefusesNewerSchemaAndForeignFiles) {
