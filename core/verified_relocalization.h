@@ -84,7 +84,9 @@ struct VerifiedRelocalizationResult {
   // In [0, 1]: 0 without an answer or when ambiguous; else the scaled margin of the best over
   // the best distinct runner-up (VerifiedRelocalizationOptions::confidence_full_margin).
   double confidence = 0.0;
-  int verified = 0;  // DP hypotheses verified
+  // Hypotheses verified (RelocalizeVerified: as VerifyMatch returned them, those whose
+  // refinements converged together merged).
+  int verified = 0;
   int rejected = 0;  // of them, contradicted by the points (not accepted)
   // As RelocalizationResult (RelocalizeVerified: the nodes it matched).
   int nodes_matched = 0;

@@ -243,7 +243,7 @@ std::string FormatRelocalizeReport(const RelocalizeReport& report, std::string_v
   std::string out = absl::StrFormat("panoloc-eval relocalize %s\n", log_name);
   absl::StrAppendFormat(&out,
                         "  map from %d even keyframes (of %d): %d nodes in %d frames (%.2f s); "
-                        "%d queries (every %d. odd keyframe), no prior, k = %d\n",
+                        "%d queries (odd keyframes, stride %d), no prior, k = %d\n",
                         report.map_keyframes, report.scans, report.nodes, report.frames,
                         report.mapping_time_s, report.dp.queries, report.options.stride,
                         report.hypotheses_per_query);
