@@ -16,6 +16,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <iterator>
@@ -273,8 +274,15 @@ int Mode(Client& client, const std::vector<std::string>& args) {
 
 void ScanToProto(const panoloc::core::Scan& scan, v1::Scan* out) {
   const double stamp = scan.stamp_s();
-  out->mutable_stamp()->set_seconds(static_cast<int64_t>(std::floor(stamp)));
-  out->mutable_stamp()->set_nanos(static_cast<int>((stamp - std::floor(stamp)) * 1e9));
+  // A stamp beyond the Timestamp range (a log line at t = 1e308) is sent saturated, never cast
+  // out of range (undefined behaviour), so that the server refuses it naming the field.
+  constexpr double kTimestampLimitS = 253402300800.0;  // 10000-01-01T00:00:00Z
+  if (!(std::abs(stamp) < kTimestampLimitS)) {
+    out->mutable_stamp()->set_seconds(stamp > 0.0 ? INT64_MAX : INT64_MIN);
+  } else {
+    out->mutable_stamp()->set_seconds(static_cast<int64_t>(std::floor(stamp)));
+    out->mutable_stamp()->set_nanos(static_cast<int>((stamp - std::floor(stamp)) * 1e9));
+  }
   v1::SensorInfo* s = out->mutable_sensor();
   s->set_field_of_view_rad(scan.sensor().field_of_view_rad);
   s->set_angular_resolution_rad(scan.sensor().angular_resolution_rad);

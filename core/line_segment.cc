@@ -2,10 +2,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <initializer_list>
 #include <numbers>
+#include <string>
 #include <utility>
 
 #include "absl/base/internal/raw_logging.h"
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/pose2.h"
 #include "core/symmetric_eigen2.h"
@@ -14,6 +18,22 @@ namespace panoloc::core {
 namespace {
 
 double Deg(double rad) { return rad * 180.0 / std::numbers::pi; }
+
+absl::Status OutOfBounds(const std::string& name, double bound, double value) {
+  return absl::InvalidArgumentError(
+      absl::StrFormat("%s must be finite with magnitude <= %g, got %g", name, bound, value));
+}
+
+// Whether every value is finite and within `bound`; `bad` receives the first that is not.
+bool Within(std::initializer_list<double> values, double bound, double* bad) {
+  for (double v : values) {
+    if (!(std::abs(v) <= bound)) {  // also false for NaN
+      *bad = v;
+      return false;
+    }
+  }
+  return true;
+}
 
 }  // namespace
 
@@ -128,6 +148,85 @@ std::string Corner::DebugString() const {
 std::string SegmentScan::DebugString() const {
   return absl::StrFormat("SegmentScan{%d segments, %d corners, %s, stamp=%.6f}", segments.size(),
                          corners.size(), cyclic ? "cyclic" : "linear", stamp_s);
+}
+
+absl::Status Validate(const SegmentScan& scan) {
+  if (absl::Status s = Validate(scan.sensor); !s.ok()) return s;
+  if (!std::isfinite(scan.stamp_s)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("stamp_s must be finite, got %g", scan.stamp_s));
+  }
+  if (scan.segments.size() > static_cast<size_t>(kMaxScanSamples)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%d segments, more than the limit of %d", scan.segments.size(), kMaxScanSamples));
+  }
+  constexpr double kMaxAngleRad = 4.0 * std::numbers::pi;
+  constexpr double kMaxVariance = kMaxCoordinateM * kMaxCoordinateM;
+  // The beams of one turn as the engine's noise model counts them.
+  const double step = scan.sensor.angular_resolution_rad;
+  const int64_t beams =
+      step > 0.0 ? std::max<int64_t>(1, std::llround(2.0 * std::numbers::pi / step))
+                 : kMaxScanSamples;
+  int64_t covered = 0;
+  double bad = 0.0;
+  for (size_t i = 0; i < scan.segments.size(); ++i) {
+    const LineSegment& l = scan.segments[i];
+    const std::string name = absl::StrCat("segments[", i, "]");
+    if (!Within({l.a_m, l.mean.x(), l.mean.y(), l.start_point.x(), l.start_point.y(),
+                 l.end_point.x(), l.end_point.y()},
+                kMaxCoordinateM, &bad)) {
+      return OutOfBounds(name + " lengths and coordinates (a_m, mean, start, end)",
+                         kMaxCoordinateM, bad);
+    }
+    if (!Within({l.alpha_rad, l.rho_s_rad, l.rho_e_rad}, kMaxAngleRad, &bad)) {
+      return OutOfBounds(name + " angles (alpha_rad, rho_s_rad, rho_e_rad)", kMaxAngleRad, bad);
+    }
+    if (!Within({l.lambda1, l.lambda2, l.covariance(0, 0), l.covariance(0, 1), l.covariance(1, 0),
+                 l.covariance(1, 1)},
+                kMaxVariance, &bad)) {
+      return OutOfBounds(name + " variances (lambda1, lambda2, covariance)", kMaxVariance, bad);
+    }
+    if (!Within({l.v1.x(), l.v1.y(), l.v2.x(), l.v2.y()}, 1.0 + 1e-6, &bad)) {
+      return OutOfBounds(name + " directions (v1, v2)", 1.0, bad);
+    }
+    if (l.rho_e_rad < l.rho_s_rad) {
+      return absl::InvalidArgumentError(name + ".rho_e_rad must be >= rho_s_rad");
+    }
+    if (l.num_points < 2 || l.num_points > kMaxScanSamples) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "%s.num_points must be in [2, %d], got %d", name, kMaxScanSamples, l.num_points));
+    }
+    for (const auto& [field, index] :
+         {std::pair{"first_index", l.first_index}, std::pair{"last_index", l.last_index}}) {
+      if (index < 0 || index >= kMaxScanSamples) {
+        return absl::InvalidArgumentError(absl::StrFormat(
+            "%s.%s must be in [0, %d), got %d", name, field, kMaxScanSamples, index));
+      }
+    }
+    const int64_t first = std::min<int64_t>(l.first_index, beams - 1);
+    covered += ((l.last_index - first) % beams + beams) % beams + 1;
+  }
+  if (covered > 2 * static_cast<int64_t>(kMaxScanSamples)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "the segments' sample runs (first_index to last_index) cover %d samples, more than %d: "
+        "the segments of one scan cover disjoint runs of its samples",
+        covered, 2 * kMaxScanSamples));
+  }
+  for (size_t i = 0; i < scan.corners.size(); ++i) {
+    const Corner& c = scan.corners[i];
+    const std::string name = absl::StrCat("corners[", i, "]");
+    if (c.first_segment < 0 || c.first_segment >= scan.size() || c.second_segment < 0 ||
+        c.second_segment >= scan.size()) {
+      return absl::InvalidArgumentError(name + ": segment index out of range");
+    }
+    if (!Within({c.r_m, c.point.x(), c.point.y()}, kMaxCoordinateM, &bad)) {
+      return OutOfBounds(name + " lengths and coordinates (r_m, point)", kMaxCoordinateM, bad);
+    }
+    if (!Within({c.alpha_first_rad, c.alpha_second_rad, c.rho_rad}, kMaxAngleRad, &bad)) {
+      return OutOfBounds(name + " angles", kMaxAngleRad, bad);
+    }
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace panoloc::core

@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 
+#include "absl/status/status.h"
 #include "core/pose2.h"
 #include "core/scan.h"
 #include "core/scan_points.h"
@@ -98,6 +99,24 @@ struct SegmentScan {
   int size() const { return static_cast<int>(segments.size()); }
   std::string DebugString() const;
 };
+
+// The largest magnitude of a length or coordinate anywhere in a valid SegmentScan, metres: 100
+// times kMaxSensorRangeM, so that squared lengths summed over kMaxScanSamples points stay far
+// from overflow (a segment at a = 1e300 gave an infinite covariance).
+inline constexpr double kMaxCoordinateM = 1e7;
+
+// What every consumer of a SegmentScan from outside (a request, a stored blob) relies on, so
+// that the work per scan stays bounded and the arithmetic finite; InvalidArgument naming the
+// element otherwise. A valid sensor (Validate(SensorInfo)); at most kMaxScanSamples segments;
+// per segment: every value finite, lengths and coordinates within kMaxCoordinateM, variances
+// (lambda1, lambda2, covariance) within kMaxCoordinateM^2, angles within 4 pi, rho_e_rad >=
+// rho_s_rad, 2 <= num_points <= kMaxScanSamples, sample indices in [0, kMaxScanSamples), and the
+// sample runs of all segments (first_index to last_index, wrapping around the 2 pi /
+// angular_resolution_rad beams of a turn as the engine counts them) at most 2 kMaxScanSamples
+// in total (a scan's segments cover disjoint runs of its samples); corners finite, within the
+// same bounds, with segment indices in range. It does not check the geometric invariants of
+// LineSegment (a_m >= 0 is lost by TransformSegment).
+absl::Status Validate(const SegmentScan& scan);
 
 }  // namespace panoloc::core
 

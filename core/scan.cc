@@ -12,24 +12,37 @@ bool SensorInfo::IsPanoramic() const { return field_of_view_rad >= kPanoramicMin
 
 absl::Status Validate(const SensorInfo& sensor) {
   constexpr double kTwoPi = 2.0 * std::numbers::pi;
-  if (!std::isfinite(sensor.field_of_view_rad) || sensor.field_of_view_rad <= 0.0 ||
+  if (!std::isfinite(sensor.field_of_view_rad) ||
+      sensor.field_of_view_rad < kMinAngularResolutionRad ||
       sensor.field_of_view_rad > kTwoPi + 1e-9) {
     return absl::InvalidArgumentError(absl::StrFormat(
-        "sensor.field_of_view_rad must be in (0, 2*pi], got %g", sensor.field_of_view_rad));
+        "sensor.field_of_view_rad must be in [%g, 2*pi], got %g", kMinAngularResolutionRad,
+        sensor.field_of_view_rad));
   }
-  if (!std::isfinite(sensor.angular_resolution_rad) || sensor.angular_resolution_rad < 0.0) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("sensor.angular_resolution_rad must be finite and >= 0, got %g",
-                        sensor.angular_resolution_rad));
+  const double step = sensor.angular_resolution_rad;
+  if (!std::isfinite(step) || step < 0.0 || (step > 0.0 && step < kMinAngularResolutionRad) ||
+      step > sensor.field_of_view_rad) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "sensor.angular_resolution_rad must be 0 (unknown) or in [%g, field_of_view_rad (%g)], "
+        "got %g",
+        kMinAngularResolutionRad, sensor.field_of_view_rad, step));
+  }
+  // One beam of tolerance for the rounding of fov / n.
+  if (step > 0.0 && sensor.field_of_view_rad / step > kMaxScanSamples + 1.0) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "sensor.angular_resolution_rad %g implies %.0f beams over the field of view, more than "
+        "the limit of %d",
+        step, sensor.field_of_view_rad / step, kMaxScanSamples));
   }
   if (!std::isfinite(sensor.min_range_m) || sensor.min_range_m < 0.0) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "sensor.min_range_m must be finite and >= 0, got %g", sensor.min_range_m));
   }
-  if (!std::isfinite(sensor.max_range_m) || sensor.max_range_m <= sensor.min_range_m) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("sensor.max_range_m must be finite and > min_range_m (%g), got %g",
-                        sensor.min_range_m, sensor.max_range_m));
+  if (!std::isfinite(sensor.max_range_m) || sensor.max_range_m <= sensor.min_range_m ||
+      sensor.max_range_m > kMaxSensorRangeM) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "sensor.max_range_m must be finite, > min_range_m (%g) and <= %g, got %g",
+        sensor.min_range_m, kMaxSensorRangeM, sensor.max_range_m));
   }
   return absl::OkStatus();
 }

@@ -36,6 +36,16 @@ struct SensorInfo {
 
 inline constexpr double kPanoramicMinFovRad = 5.654866776461628;  // 324 degrees
 
+// Bounds of a valid SensorInfo, far beyond any real scanner. They bound the work of every loop
+// over the beams a sensor implies (the engine's per-segment noise model iterates over up to
+// 2 pi / angular_resolution_rad beams) and keep squared lengths far from overflow.
+inline constexpr double kMinAngularResolutionRad = 1e-5;  // 0.00057 degrees
+inline constexpr double kMaxSensorRangeM = 1e5;            // 100 km
+
+// InvalidArgument naming the field unless: field_of_view_rad is in [kMinAngularResolutionRad,
+// 2*pi]; angular_resolution_rad is 0 (unknown) or in [kMinAngularResolutionRad,
+// field_of_view_rad] with at most kMaxScanSamples beams (field_of_view_rad /
+// angular_resolution_rad); 0 <= min_range_m < max_range_m <= kMaxSensorRangeM; all finite.
 absl::Status Validate(const SensorInfo& sensor);
 
 // One laser scan: the ordered polar samples s_u = [r_u, rho_u] of (4.1) with strictly ascending

@@ -52,9 +52,26 @@ absl::StatusOr<std::vector<storage::JobScan>> ScansFromLog(std::string bytes) {
     storage::JobScan scan;
     scan.scan = laser->scan;
     scan.odometry = hw::LaserOdometry(*laser, odometry);
+    // The results carry the stamp back as a Timestamp (1e308 was cast to INT64_MIN), and the
+    // odometry feeds the engine's arithmetic: both must be representable.
+    const std::string field = absl::StrCat("carmen_log_chunk: laser scan ", scans.size());
+    if (absl::Status s = ValidateStamp(scan.scan.stamp_s(), field + " timestamp"); !s.ok()) {
+      return s;
+    }
+    if (scan.odometry.has_value()) {
+      if (absl::Status s = ValidatePose(*scan.odometry, field + " odometry"); !s.ok()) return s;
+    }
     scans.push_back(std::move(scan));
   }
-  if (scans.empty()) return Invalid("carmen_log_chunk", "the log has no laser lines");
+  if (scans.empty()) {
+    // Say why when laser lines were there but malformed (a sensor step of 3e-9 rad, ...).
+    return Invalid("carmen_log_chunk",
+                   log->stats.skipped_messages.empty()
+                       ? std::string("the log has no laser lines")
+                       : absl::StrCat("the log has no valid laser lines; ",
+                                      log->stats.skipped_lines, " skipped, the first: ",
+                                      log->stats.skipped_messages.front()));
+  }
   return scans;
 }
 

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 
 namespace panoloc::server {
 namespace {
@@ -24,6 +25,16 @@ bool AllFinite(std::initializer_list<double> values) {
   return true;
 }
 
+// Finite and of magnitude at most `bound` (false for NaN).
+bool AllWithin(std::initializer_list<double> values, double bound) {
+  for (double v : values) {
+    if (!(std::abs(v) <= bound)) return false;
+  }
+  return true;
+}
+
+constexpr double kMaxVariance = core::kMaxCoordinateM * core::kMaxCoordinateM;
+
 }  // namespace
 
 grpc::Status ToGrpcStatus(const absl::Status& status) {
@@ -33,12 +44,26 @@ grpc::Status ToGrpcStatus(const absl::Status& status) {
 }
 
 void ToProto(double stamp_s, google::protobuf::Timestamp* out) {
-  if (!std::isfinite(stamp_s)) stamp_s = 0.0;
+  if (std::isnan(stamp_s)) stamp_s = 0.0;
+  if (stamp_s < static_cast<double>(kMinTimestampSeconds)) {
+    out->set_seconds(kMinTimestampSeconds);
+    out->set_nanos(0);
+    return;
+  }
+  if (stamp_s >= static_cast<double>(kMaxTimestampSeconds) + 1.0) {
+    out->set_seconds(kMaxTimestampSeconds);
+    out->set_nanos(999999999);
+    return;
+  }
   double seconds = std::floor(stamp_s);
   int nanos = static_cast<int>(std::llround((stamp_s - seconds) * 1e9));
   if (nanos >= 1000000000) {
     seconds += 1.0;
     nanos -= 1000000000;
+  }
+  if (seconds > static_cast<double>(kMaxTimestampSeconds)) {
+    seconds = static_cast<double>(kMaxTimestampSeconds);
+    nanos = 999999999;
   }
   out->set_seconds(static_cast<int64_t>(seconds));
   out->set_nanos(nanos);
@@ -46,6 +71,29 @@ void ToProto(double stamp_s, google::protobuf::Timestamp* out) {
 
 double SecondsFromProto(const google::protobuf::Timestamp& stamp) {
   return static_cast<double>(stamp.seconds()) + 1e-9 * stamp.nanos();
+}
+
+absl::StatusOr<double> StampFromProto(const google::protobuf::Timestamp& stamp,
+                                      const std::string& field) {
+  if (stamp.seconds() < kMinTimestampSeconds || stamp.seconds() > kMaxTimestampSeconds) {
+    return Invalid(field + ".seconds",
+                   absl::StrCat("must be in [", kMinTimestampSeconds, ", ", kMaxTimestampSeconds,
+                                "] (years 1 to 9999), got ", stamp.seconds()));
+  }
+  if (stamp.nanos() < 0 || stamp.nanos() > 999999999) {
+    return Invalid(field + ".nanos", absl::StrCat("must be in [0, 999999999], got ", stamp.nanos()));
+  }
+  return SecondsFromProto(stamp);
+}
+
+absl::Status ValidateStamp(double stamp_s, const std::string& field) {
+  if (!(stamp_s >= static_cast<double>(kMinTimestampSeconds) &&
+        stamp_s < static_cast<double>(kMaxTimestampSeconds) + 1.0)) {
+    return Invalid(field, absl::StrCat("must be finite and within the years 1 to 9999 (",
+                                       kMinTimestampSeconds, " to ", kMaxTimestampSeconds,
+                                       " s since 1970), got ", absl::StrFormat("%g", stamp_s)));
+  }
+  return absl::OkStatus();
 }
 
 v1::Mode ToProto(core::EngineMode mode) {
@@ -139,6 +187,10 @@ absl::StatusOr<Eigen::Matrix3d> CovarianceFromProto(const v1::Covariance3& covar
   for (int i = 0; i < 9; ++i) {
     const double v = covariance.values(i);
     if (!std::isfinite(v)) return Invalid(field, "values must be finite");
+    if (!(std::abs(v) <= kMaxVariance)) {
+      return Invalid(field, absl::StrFormat("values must have magnitude <= %g, got %g",
+                                            kMaxVariance, v));
+    }
     m(i / 3, i % 3) = v;
   }
   for (int i = 0; i < 3; ++i) {
@@ -160,7 +212,17 @@ absl::StatusOr<core::Pose2> PoseFromProto(const v1::Pose2D& pose, const std::str
   if (!AllFinite({pose.x_m(), pose.y_m(), pose.theta_rad()})) {
     return Invalid(field, "x_m, y_m and theta_rad must be finite");
   }
+  if (!AllWithin({pose.x_m(), pose.y_m()}, core::kMaxCoordinateM)) {
+    return Invalid(field, absl::StrFormat("x_m and y_m must have magnitude <= %g, got %g, %g",
+                                          core::kMaxCoordinateM, pose.x_m(), pose.y_m()));
+  }
   return core::Pose2(pose.x_m(), pose.y_m(), pose.theta_rad());
+}
+
+absl::Status ValidatePose(const core::Pose2& pose, const std::string& field) {
+  v1::Pose2D p;
+  ToProto(pose, &p);
+  return PoseFromProto(p, field).status();
 }
 
 void ToProto(const core::SensorInfo& sensor, v1::SensorInfo* out) {
@@ -218,10 +280,12 @@ absl::StatusOr<core::Scan> ScanFromProto(const v1::Scan& scan, const std::string
     if (a > 255) return Invalid(field + ".amplitudes", "values must be in [0, 255]");
     amplitudes.push_back(static_cast<uint8_t>(a));
   }
+  absl::StatusOr<double> stamp = StampFromProto(scan.stamp(), field + ".stamp");
+  if (!stamp.ok()) return stamp.status();
   absl::StatusOr<core::Scan> out = core::Scan::Create(
       *sensor, std::vector<double>(scan.ranges_m().begin(), scan.ranges_m().end()),
       std::vector<double>(scan.angles_rad().begin(), scan.angles_rad().end()),
-      std::move(amplitudes), SecondsFromProto(scan.stamp()));
+      std::move(amplitudes), *stamp);
   if (!out.ok()) return Invalid(field, std::string(out.status().message()));
   return out;
 }
@@ -272,7 +336,9 @@ absl::StatusOr<core::SegmentScan> SegmentScanFromProto(const v1::SegmentScan& sc
   if (!sensor.ok()) return sensor.status();
   out.sensor = *sensor;
   out.cyclic = scan.cyclic();
-  out.stamp_s = SecondsFromProto(scan.stamp());
+  absl::StatusOr<double> stamp = StampFromProto(scan.stamp(), field + ".stamp");
+  if (!stamp.ok()) return stamp.status();
+  out.stamp_s = *stamp;
   if (scan.segments_size() > core::kMaxScanSamples) {
     return Invalid(field + ".segments", "too many segments");
   }
@@ -345,6 +411,10 @@ absl::StatusOr<core::SegmentScan> SegmentScanFromProto(const v1::SegmentScan& sc
     c.rho_rad = p.rho_rad();
     c.point = Eigen::Vector2d(p.x_m(), p.y_m());
     out.corners.push_back(c);
+  }
+  // Bounded values (a_m = 1e300 gave an infinite covariance), sample indices and work.
+  if (absl::Status st = core::Validate(out); !st.ok()) {
+    return Invalid(field, std::string(st.message()));
   }
   return out;
 }
@@ -442,7 +512,10 @@ absl::StatusOr<core::Edge> EdgeFromProto(const v1::Edge& edge, const std::string
   core::EdgeAttributes& a = out.attributes;
   a.kind = static_cast<core::EdgeKind>(static_cast<int>(edge.kind()));
   for (const v1::Point2D& p : edge.waypoints()) {
-    if (!AllFinite({p.x_m(), p.y_m()})) return Invalid(field + ".waypoints", "must be finite");
+    if (!AllWithin({p.x_m(), p.y_m()}, core::kMaxCoordinateM)) {
+      return Invalid(field + ".waypoints",
+                     absl::StrFormat("must be finite with magnitude <= %g", core::kMaxCoordinateM));
+    }
     a.waypoints.emplace_back(p.x_m(), p.y_m());
   }
   a.bearing_rad = edge.bearing_rad();
@@ -500,7 +573,9 @@ absl::StatusOr<core::GraphMap> MapFromProto(const v1::MapArchive& archive) {
     absl::StatusOr<Eigen::Matrix3d> cov = CovarianceFromProto(p.covariance(), name + ".covariance");
     if (!cov.ok()) return cov.status();
     node.covariance = *cov;
-    node.stamp_s = SecondsFromProto(p.stamp());
+    absl::StatusOr<double> stamp = StampFromProto(p.stamp(), name + ".stamp");
+    if (!stamp.ok()) return stamp.status();
+    node.stamp_s = *stamp;
     absl::StatusOr<core::SegmentScan> scan = SegmentScanFromProto(p.segments(), name + ".segments");
     if (!scan.ok()) return scan.status();
     node.scan = std::move(*scan);

@@ -30,8 +30,22 @@ namespace panoloc::server {
 // The only absl::Status -> grpc::Status conversion (codes map one to one).
 grpc::Status ToGrpcStatus(const absl::Status& status);
 
+// google.protobuf.Timestamp's range: 0001-01-01T00:00:00Z to 9999-12-31T23:59:59.999999999Z.
+inline constexpr int64_t kMinTimestampSeconds = -62135596800;
+inline constexpr int64_t kMaxTimestampSeconds = 253402300799;
+
+// Total: a stamp outside the Timestamp range (or not finite) is clamped to it (0 for NaN), never
+// cast out of range. Inputs are checked with ValidateStamp before they get this far.
 void ToProto(double stamp_s, google::protobuf::Timestamp* out);
+// Unchecked (for outputs of this server); requests go through StampFromProto.
 double SecondsFromProto(const google::protobuf::Timestamp& stamp);
+// InvalidArgument naming `field` unless seconds are in [kMinTimestampSeconds,
+// kMaxTimestampSeconds] and nanos in [0, 1e9).
+absl::StatusOr<double> StampFromProto(const google::protobuf::Timestamp& stamp,
+                                      const std::string& field);
+// InvalidArgument naming `field` unless `stamp_s` is finite and within the Timestamp range, so
+// that it can be sent back (stamps of uploaded CARMEN logs).
+absl::Status ValidateStamp(double stamp_s, const std::string& field);
 
 panoloc::v1::Mode ToProto(core::EngineMode mode);
 // InvalidArgument naming `field` for MODE_UNSPECIFIED and unknown values.
@@ -43,17 +57,25 @@ absl::StatusOr<core::PoseStatus> PoseStatusFromProto(int status, const std::stri
 panoloc::v1::PoseStatus ToProto(core::LocalizationStatus status);
 
 void ToProto(const Eigen::Matrix3d& covariance, panoloc::v1::Covariance3* out);
-// 9 finite values forming a symmetric matrix with a non-negative diagonal.
+// 9 finite values within core::kMaxCoordinateM^2 forming a symmetric matrix with a
+// non-negative diagonal.
 absl::StatusOr<Eigen::Matrix3d> CovarianceFromProto(const panoloc::v1::Covariance3& covariance,
                                                     const std::string& field);
 void ToProto(const core::Pose2& pose, panoloc::v1::Pose2D* out);
+// x_m and y_m finite within core::kMaxCoordinateM, theta_rad finite.
 absl::StatusOr<core::Pose2> PoseFromProto(const panoloc::v1::Pose2D& pose,
                                           const std::string& field);
+// The same bounds for a pose that did not come from the wire (a CARMEN log's odometry).
+absl::Status ValidatePose(const core::Pose2& pose, const std::string& field);
 
 void ToProto(const core::SensorInfo& sensor, panoloc::v1::SensorInfo* out);
 void ToProto(const core::Scan& scan, int64_t sequence, panoloc::v1::Scan* out);
+// The sensor must pass core::Validate(SensorInfo) (resolution, field of view, ranges bounded),
+// the stamp StampFromProto.
 absl::StatusOr<core::Scan> ScanFromProto(const panoloc::v1::Scan& scan, const std::string& field);
 void ToProto(const core::SegmentScan& scan, panoloc::v1::SegmentScan* out);
+// The wire invariants of LineSegment (a_m >= 0, alpha in [-pi, pi), sorted, ...) and then
+// core::Validate(SegmentScan) (bounded values, indices and work).
 absl::StatusOr<core::SegmentScan> SegmentScanFromProto(const panoloc::v1::SegmentScan& scan,
                                                        const std::string& field);
 

@@ -172,6 +172,12 @@ absl::Status MapStore::WriteScan(MapId map, core::NodeId node, ScanKind kind,
 
 absl::Status MapStore::WriteNode(MapId map, const core::Node& node) {
   if (node.id < 0) return absl::InvalidArgumentError(absl::StrCat("invalid node id ", node.id));
+  // Nothing that would make a reader's work unbounded (a sensor step of 3e-9 rad) or its
+  // arithmetic overflow is stored, whoever writes it.
+  if (absl::Status s = core::Validate(node.scan); !s.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("node ", node.id, ": invalid scan: ", s.message()));
+  }
   PANOLOC_ASSIGN_OR_RETURN(
       StatementRef stmt,
       db_->Prepare(

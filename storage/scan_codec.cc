@@ -265,6 +265,10 @@ absl::StatusOr<core::SegmentScan> DecodeSegmentScan(std::span<const uint8_t> blo
   if (absl::Status s = core::Validate(scan.sensor); !s.ok()) {
     return absl::DataLossError(absl::StrCat("invalid sensor: ", s.message()));
   }
+  // Bounded values, sample indices and work, as for a SegmentScan from a request.
+  if (absl::Status s = core::Validate(scan); !s.ok()) {
+    return absl::DataLossError(absl::StrCat("invalid segment scan: ", s.message()));
+  }
   return scan;
 }
 

@@ -98,6 +98,7 @@ panoloc_add_test(server_test
     server/core_backend_test.cc
     server/end_to_end_test.cc
     server/fan_out_test.cc
+    server/request_bounds_end_to_end_test.cc
     server/security_test.cc
     server/services_test.cc
   LIBS panoloc::server panoloc::client

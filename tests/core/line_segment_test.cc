@@ -3,6 +3,7 @@
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -111,6 +112,80 @@ TEST(TransformSegmentTest, KeepsTheObservedFace) {
   EXPECT_NEAR(out.v2.x(), 1.0, 1e-12);
   EXPECT_NEAR(out.a_m, -1.0, 1e-12);
   EXPECT_LT(out.rho_s_rad, out.rho_e_rad);
+}
+
+SegmentScan TwoWalls() {
+  SegmentScan scan;
+  scan.cyclic = true;
+  scan.sensor.field_of_view_rad = 2.0 * kPi;
+  scan.sensor.angular_resolution_rad = kPi / 180.0;
+  for (int wall = 0; wall < 2; ++wall) {
+    std::vector<Eigen::Vector2d> points;
+    for (int i = 0; i < 5; ++i) points.push_back({2.0 + wall, -0.5 + 0.25 * i + 3.0 * wall});
+    LineSegment s = FitLineSegment(points);
+    s.first_index = 10 + 20 * wall;
+    s.last_index = s.first_index + 4;
+    scan.segments.push_back(s);
+  }
+  return scan;
+}
+
+TEST(ValidateSegmentScanTest, AcceptsExtractedLikeScans) {
+  const SegmentScan scan = TwoWalls();
+  EXPECT_TRUE(Validate(scan).ok()) << Validate(scan);
+  // A segment across the seam of a panoramic scan wraps its indices.
+  SegmentScan seam = scan;
+  seam.segments[1].first_index = 355;
+  seam.segments[1].last_index = 3;
+  EXPECT_TRUE(Validate(seam).ok()) << Validate(seam);
+}
+
+// Issue 18, items 7a and 7g: values that overflow the arithmetic (a = 1e300 gave an infinite
+// covariance) and sample runs that make the engine's per-segment work unbounded.
+TEST(ValidateSegmentScanTest, RefusesUnboundedValuesIndicesAndWork) {
+  const auto expect_invalid = [](const SegmentScan& scan, const std::string& what) {
+    const absl::Status status = Validate(scan);
+    EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << what;
+    EXPECT_NE(status.message().find(what), std::string::npos) << status;
+  };
+  SegmentScan scan = TwoWalls();
+  scan.sensor.angular_resolution_rad = 3e-9;
+  expect_invalid(scan, "angular_resolution_rad");
+  scan = TwoWalls();
+  scan.segments[0].a_m = 1e300;
+  expect_invalid(scan, "segments[0] lengths");
+  scan = TwoWalls();
+  scan.segments[1].end_point.x() = std::nan("");
+  expect_invalid(scan, "segments[1] lengths");
+  scan = TwoWalls();
+  scan.segments[0].lambda1 = 1e300;
+  expect_invalid(scan, "segments[0] variances");
+  scan = TwoWalls();
+  scan.segments[0].rho_e_rad = 1e10;
+  expect_invalid(scan, "segments[0] angles");
+  scan = TwoWalls();
+  scan.segments[1].num_points = 0;
+  expect_invalid(scan, "segments[1].num_points");
+  scan = TwoWalls();
+  scan.segments[0].last_index = kMaxScanSamples;
+  expect_invalid(scan, "segments[0].last_index");
+  scan = TwoWalls();
+  scan.segments[0].first_index = -5;
+  expect_invalid(scan, "segments[0].first_index");
+  // Three segments that each wrap around the whole turn of 100,000 beams.
+  scan = TwoWalls();
+  scan.sensor.angular_resolution_rad = 2.0 * kPi / 100000;
+  scan.segments.resize(1);
+  scan.segments[0].first_index = 1;
+  scan.segments[0].last_index = 0;
+  scan.segments.resize(3, scan.segments[0]);
+  expect_invalid(scan, "sample runs");
+  scan = TwoWalls();
+  Corner corner;
+  corner.first_segment = 0;
+  corner.second_segment = 2;
+  scan.corners.push_back(corner);
+  expect_invalid(scan, "corners[0]");
 }
 
 }  // namespace

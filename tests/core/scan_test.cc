@@ -124,5 +124,33 @@ TEST(SensorInfoTest, PanoramicMeansNearlyFullTurn) {
   EXPECT_TRUE(Validate(SensorInfo{}).ok());
 }
 
+// The bounds that keep per-beam work finite (issue 18, item 7a: a step of 3e-9 rad spun the
+// engine's noise model for about 2 pi / step iterations per segment).
+TEST(SensorInfoTest, IsBoundedBelowAndAbove) {
+  for (double step : {3e-9, 1e-300, 1e-6, -0.01, 4.0, std::nan(""), HUGE_VAL}) {
+    SensorInfo sensor = SickSensor();
+    sensor.angular_resolution_rad = step;
+    const absl::Status status = Validate(sensor);
+    EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << step;
+    EXPECT_THAT(status.message(), HasSubstr("angular_resolution_rad")) << step;
+  }
+  SensorInfo sensor = SickSensor();
+  sensor.angular_resolution_rad = 0.0;  // unknown
+  EXPECT_TRUE(Validate(sensor).ok());
+  sensor.field_of_view_rad = 2.0 * kPi;
+  sensor.angular_resolution_rad = 2.0 * kPi / kMaxScanSamples;
+  EXPECT_TRUE(Validate(sensor).ok());
+  sensor.angular_resolution_rad = 2.0 * kPi / (2 * kMaxScanSamples);
+  EXPECT_THAT(Validate(sensor).message(), HasSubstr("beams"));
+  sensor = SickSensor();
+  sensor.field_of_view_rad = 1e-300;
+  EXPECT_THAT(Validate(sensor).message(), HasSubstr("field_of_view_rad"));
+  sensor = SickSensor();
+  sensor.max_range_m = 1e300;
+  EXPECT_THAT(Validate(sensor).message(), HasSubstr("max_range_m"));
+  sensor.max_range_m = kMaxSensorRangeM;
+  EXPECT_TRUE(Validate(sensor).ok());
+}
+
 }  // namespace
 }  // namespace panoloc::core

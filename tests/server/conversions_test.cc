@@ -44,6 +44,53 @@ TEST(ConversionsTest, TimestampRoundTrip) {
   EXPECT_NEAR(SecondsFromProto(t), 1234.5678, 1e-9);
 }
 
+// Issue 18, item 7g: 1e308 was cast to int64 (undefined; it came back as INT64_MIN).
+TEST(ConversionsTest, TimestampsOutsideTheRangeAreClampedOutAndRefusedIn) {
+  google::protobuf::Timestamp t;
+  ToProto(1e308, &t);
+  EXPECT_EQ(t.seconds(), kMaxTimestampSeconds);
+  EXPECT_EQ(t.nanos(), 999999999);
+  ToProto(-1e308, &t);
+  EXPECT_EQ(t.seconds(), kMinTimestampSeconds);
+  EXPECT_EQ(t.nanos(), 0);
+  ToProto(std::nan(""), &t);
+  EXPECT_EQ(t.seconds(), 0);
+  ToProto(static_cast<double>(kMaxTimestampSeconds) + 0.9999999999, &t);
+  EXPECT_EQ(t.seconds(), kMaxTimestampSeconds);
+  EXPECT_LE(t.nanos(), 999999999);
+
+  EXPECT_TRUE(ValidateStamp(1.7e9, "stamp").ok());
+  for (double bad : {1e308, -1e308, static_cast<double>(kMaxTimestampSeconds) + 1.0, HUGE_VAL,
+                     std::nan("")}) {
+    const absl::Status status = ValidateStamp(bad, "log timestamp");
+    EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << bad;
+    EXPECT_THAT(status.message(), HasSubstr("log timestamp")) << bad;
+  }
+  t.set_seconds(INT64_MAX);
+  t.set_nanos(0);
+  EXPECT_THAT(StampFromProto(t, "scan.stamp").status().message(),
+              HasSubstr("scan.stamp.seconds"));
+  t.set_seconds(kMaxTimestampSeconds);
+  t.set_nanos(1000000000);
+  EXPECT_THAT(StampFromProto(t, "scan.stamp").status().message(), HasSubstr("scan.stamp.nanos"));
+  t.set_nanos(5);
+  absl::StatusOr<double> stamp = StampFromProto(t, "scan.stamp");
+  ASSERT_TRUE(stamp.ok()) << stamp.status();
+  EXPECT_NEAR(*stamp, static_cast<double>(kMaxTimestampSeconds), 1e-3);
+}
+
+TEST(ConversionsTest, PosesAndCovariancesAreBounded) {
+  panoloc::v1::Pose2D pose;
+  pose.set_x_m(1e300);
+  EXPECT_THAT(PoseFromProto(pose, "prior.pose").status().message(), HasSubstr("prior.pose"));
+  pose.set_x_m(6.4e6);  // a UTM northing is fine
+  EXPECT_TRUE(PoseFromProto(pose, "prior.pose").ok());
+  panoloc::v1::Covariance3 covariance;
+  for (int i = 0; i < 9; ++i) covariance.add_values(i % 4 == 0 ? 1e300 : 0.0);
+  EXPECT_THAT(CovarianceFromProto(covariance, "prior.covariance").status().message(),
+              HasSubstr("magnitude"));
+}
+
 TEST(ConversionsTest, ScanRoundTrip) {
   const core::Scan scan = SquareRoomScan();
   panoloc::v1::Scan proto;

@@ -455,5 +455,21 @@ TEST(MapStoreConcurrencyTest, ReadersSeeConsistentSnapshotsWhileOneWriterWrites)
   EXPECT_GT(reads, 1);
 }
 
+// Issue 18, item 7a: whoever writes (ImportMap, the engine), a scan that would make a reader's
+// work unbounded is refused and nothing of the write is kept.
+TEST(MapStoreTest, RefusesToStoreUnboundedScans) {
+  std::unique_ptr<MapStore> store = OpenStore(TempDbPath("a"));
+  const MapId map = *store->CreateMap("lab");
+  ASSERT_TRUE(store->SaveMap(map, MakeGraph()).ok());
+  MapUpdate update;
+  update.nodes.push_back(MakeNode(10, 0, 5.0, 6));
+  update.nodes.back().scan.sensor.angular_resolution_rad = 1e-300;
+  const absl::Status status = store->Write(map, update);
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << status;
+  EXPECT_THAT(status.message(), HasSubstr("node 10"));
+  EXPECT_THAT(status.message(), HasSubstr("angular_resolution_rad"));
+  EXPECT_EQ(store->LoadNode(map, 10).status().code(), absl::StatusCode::kNotFound);
+}
+
 }  // namespace
 }  // namespace panoloc::storage

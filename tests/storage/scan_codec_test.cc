@@ -130,5 +130,20 @@ TEST(ScanCodecTest, ValidChecksumOverAbsurdCountIsDataLoss) {
   EXPECT_THAT(status.message(), HasSubstr("segment count"));
 }
 
+// Issue 18, item 7a: a stored blob whose sensor would make the engine's per-segment work
+// unbounded, or whose values overflow its arithmetic, is DataLoss and never loaded.
+TEST(ScanCodecTest, UnboundedSensorsAndValuesAreDataLoss) {
+  core::SegmentScan tiny = MakeSegmentScan(1);
+  tiny.sensor.angular_resolution_rad = 3e-9;
+  absl::StatusOr<core::SegmentScan> decoded = DecodeSegmentScan(EncodeSegmentScan(tiny));
+  EXPECT_EQ(decoded.status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(decoded.status().message(), HasSubstr("angular_resolution_rad"));
+  core::SegmentScan huge = MakeSegmentScan(1);
+  huge.segments[0].a_m = 1e300;
+  decoded = DecodeSegmentScan(EncodeSegmentScan(huge));
+  EXPECT_EQ(decoded.status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(decoded.status().message(), HasSubstr("segments[0]"));
+}
+
 }  // namespace
 }  // namespace panoloc::storage
