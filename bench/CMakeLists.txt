@@ -9,7 +9,8 @@ add_executable(matcher_bench matcher_bench.cc)
 target_link_libraries(matcher_bench PRIVATE panoloc::core panoloc::hw benchmark::benchmark)
 panoloc_set_warnings(matcher_bench)
 
-# Arrival-to-delivery latency of poses over a real loopback server (8 benchmarks, about 45 s).
+# Arrival-to-delivery latency of poses, and GetStatus latency idle and under BEST_MATCH load, over
+# a real loopback server (10 benchmarks, about 1 min).
 add_executable(service_bench service_bench.cc)
 target_link_libraries(service_bench PRIVATE panoloc::server panoloc::client panoloc::hw
   benchmark::benchmark)

@@ -16,6 +16,14 @@
 // subscribers together), scans_per_s (the pipeline's rate in the window: when it is below the
 // scanner's, the pipeline does not keep up and the latency is mostly processing time).
 // Filter one: --benchmark_filter='rpm:2400/subscribers:50/best_match:0'.
+//
+// BM_GetStatusLatency: the latency of GetStatus (and of ListMaps, from the map store) as a
+// client sees it over the loopback channel, one call every kStatusPeriod, with the engine idle
+// (the server started but its pipeline not: no matching) and with the live simulated lab at
+// 2400 rpm in BEST_MATCH (the pipeline always busy matching, as in issue 18 item 3, where
+// GetStatus waited for the engine's lock: median 150 ms, p90 296 ms). Counters: p50_us, p99_us,
+// max_us of GetStatus, list_maps_p50_us, list_maps_p99_us, calls, scans_per_s. Target (issue 18):
+// p99 <= 5 ms at any engine load. --benchmark_filter=BM_GetStatusLatency.
 
 #include <benchmark/benchmark.h>
 
@@ -236,6 +244,98 @@ void BM_ArrivalToDelivery(benchmark::State& state) {
 BENCHMARK(BM_ArrivalToDelivery)
     ->ArgNames({"rpm", "subscribers", "best_match"})
     ->ArgsProduct({{600, 2400}, {1, 50}, {0, 1}})
+    ->Iterations(1)
+    ->UseManualTime()
+    ->Unit(benchmark::kMillisecond);
+
+constexpr absl::Duration kStatusPeriod = absl::Milliseconds(2);
+
+void BM_GetStatusLatency(benchmark::State& state) {
+  const bool busy = state.range(0) != 0;
+  state.SetLabel(busy ? "best-match at 2400 rpm" : "idle");
+  std::string dir_template =
+      (std::filesystem::temp_directory_path() / "panoloc_service_bench_XXXXXX").string();
+  if (mkdtemp(dir_template.data()) == nullptr) {
+    state.SkipWithError("cannot create a temporary directory");
+    return;
+  }
+  const std::filesystem::path dir(dir_template);
+  absl::StatusOr<std::unique_ptr<hw::Scanner>> scanner = MakeScanner(2400.0);
+  if (!scanner.ok()) {
+    state.SkipWithError(std::string(scanner.status().message()).c_str());
+    return;
+  }
+  server::CoreBackendOptions options;
+  options.db_path = (dir / "panoloc.db").string();
+  options.engine.mode = core::EngineMode::kBestMatch;
+  absl::StatusOr<std::unique_ptr<server::CoreBackend>> backend =
+      server::CoreBackend::Create(options, *std::move(scanner));
+  if (!backend.ok()) {
+    state.SkipWithError(std::string(backend.status().message()).c_str());
+    return;
+  }
+  server::GrpcServerOptions grpc_options;
+  grpc_options.listen_address = "127.0.0.1:0";
+  absl::StatusOr<std::unique_ptr<server::GrpcServer>> grpc_server =
+      server::GrpcServer::Start(grpc_options, backend->get());
+  if (!grpc_server.ok()) {
+    state.SkipWithError(std::string(grpc_server.status().message()).c_str());
+    return;
+  }
+  absl::StatusOr<std::unique_ptr<client::Client>> client =
+      client::Client::Create(absl::StrCat("127.0.0.1:", (*grpc_server)->port()));
+  bool ok = client.ok() && (*client)->CreateMap("bench").ok();
+  if (ok && busy) ok = (*backend)->Start().ok();
+
+  std::vector<double> status_us, list_maps_us;
+  int64_t scans_before = 0, scans_after = 0;
+  absl::Time from, to;
+  for (auto _ : state) {
+    if (!ok) break;
+    // Warm-up: the connection, and in the busy case a pipeline that is matching.
+    absl::SleepFor(kWarmUp);
+    for (int i = 0; i < 10 && ok; ++i) ok = (*client)->GetStatus().ok();
+    from = absl::Now();
+    scans_before = (*backend)->GetStatus().scans_processed;
+    for (int64_t k = 0; ok && absl::Now() - from < kMeasure; ++k) {
+      const absl::Time t0 = absl::Now();
+      ok = (*client)->GetStatus().ok();
+      const absl::Time t1 = absl::Now();
+      status_us.push_back(absl::ToDoubleMicroseconds(t1 - t0));
+      if (k % 10 == 0) {
+        ok = ok && (*client)->ListMaps().ok();
+        list_maps_us.push_back(absl::ToDoubleMicroseconds(absl::Now() - t1));
+      }
+      absl::SleepFor(kStatusPeriod);
+    }
+    to = absl::Now();
+    scans_after = (*backend)->GetStatus().scans_processed;
+    state.SetIterationTime(absl::ToDoubleSeconds(to - from));
+  }
+  (*grpc_server)->Shutdown();
+  (*backend)->Stop();
+  client->reset();
+  grpc_server->reset();
+  backend->reset();
+  std::filesystem::remove_all(dir);
+  if (!ok) {
+    state.SkipWithError("the server did not start or a call failed");
+    return;
+  }
+  state.counters["calls"] = static_cast<double>(status_us.size());
+  state.counters["p50_us"] = Percentile(status_us, 0.50);
+  state.counters["p99_us"] = Percentile(status_us, 0.99);
+  state.counters["max_us"] = Percentile(status_us, 1.0);
+  state.counters["list_maps_p50_us"] = Percentile(list_maps_us, 0.50);
+  state.counters["list_maps_p99_us"] = Percentile(list_maps_us, 0.99);
+  state.counters["scans_per_s"] =
+      static_cast<double>(scans_after - scans_before) / absl::ToDoubleSeconds(to - from);
+}
+
+BENCHMARK(BM_GetStatusLatency)
+    ->ArgNames({"busy"})
+    ->Args({0})
+    ->Args({1})
     ->Iterations(1)
     ->UseManualTime()
     ->Unit(benchmark::kMillisecond);
