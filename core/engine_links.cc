@@ -6,6 +6,7 @@
 
 #include "core/engine.h"
 #include "core/loop_closure.h"
+#include "core/pose_graph_consistency.h"
 
 namespace panoloc::core {
 namespace {
@@ -43,7 +44,8 @@ absl::Status Engine::LinkAcrossFrames(NodeId from, const PoseWithCovariance& her
   // from -> scan (in from's frame), then scan -> to (in to's frame): T = (X_from^-1 P_from)
   // (X_to^-1 P_to)^-1, the two independent (6.30).
   const PoseWithCovariance way =
-      Concatenate(FromNode(*map_.FindNode(from), here), Invert(FromNode(*map_.FindNode(to), there)));
+      Concatenate(FromNode(*map_.FindNode(from), here),
+                  InvertRelativePose(FromNode(*map_.FindNode(to), there)));
   if (!way.pose.translation().allFinite() || !std::isfinite(way.pose.phi()) ||
       !way.covariance.allFinite()) {
     return absl::OkStatus();  // nothing measurable: the edge stays topological only

@@ -99,6 +99,7 @@ absl::Status Validate(const LoopClosureOptions& o) {
     return absl::InvalidArgumentError("min_sigma_m and min_sigma_rad must be > 0 and finite");
   }
   if (o.max_rounds < 1) return absl::InvalidArgumentError("max_rounds must be >= 1");
+  if (o.proximity_passes < 0) return absl::InvalidArgumentError("proximity_passes must be >= 0");
   return absl::OkStatus();
 }
 
@@ -344,7 +345,11 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
   matcher.max_hypotheses = std::max(matcher.max_hypotheses, options.verification.dp_hypotheses);
   matcher.min_hypothesis_ratio =
       std::min(matcher.min_hypothesis_ratio, options.verification.dp_hypothesis_ratio);
-  const auto match = [&](int ia, int ib, bool across_frames) -> std::optional<Measurement> {
+  // `seed`: one more start for the refinement, competing by its verified score like the DP's
+  // hypotheses (no prior: the match stays independent of the chain that the cycle check
+  // compares it with).
+  const auto match = [&](int ia, int ib, bool across_frames,
+                         const std::optional<Pose2>& seed) -> std::optional<Measurement> {
     const Node& a = *table.node(map, ia);
     const Node& b = *table.node(map, ib);
     const MatchResult dp = MatchScans(b.scan, a.scan, matcher);
@@ -355,11 +360,8 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
         return std::nullopt;
       }
     }
-    // Within a frame the local poses' relative pose is one more seed; it competes by its
-    // verified score like the DP's hypotheses (no prior: the match stays independent of the
-    // chain that the cycle check compares it with).
     std::vector<Pose2> seeds;
-    if (!across_frames) seeds.push_back(Pose2::Between(a.pose, b.pose));
+    if (seed.has_value()) seeds.push_back(*seed);
     const VerifiedMatch verified =
         VerifyMatch(b.scan, a.scan, index_of(ib), index_of(ia), dp, std::nullopt,
                     options.verification, matcher.localization, seeds);
@@ -430,11 +432,15 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
       across_matches.push_back(m);
     }
   }
+  // Within a frame the local poses' relative pose is the seed.
   for (const auto& [ia, ib] : within) {
-    if (std::optional<Measurement> m = match(ia, ib, false)) within_matches.push_back(*m);
+    const Pose2 local = Pose2::Between(table.node(map, ia)->pose, table.node(map, ib)->pose);
+    if (std::optional<Measurement> m = match(ia, ib, false, local)) within_matches.push_back(*m);
   }
   for (const auto& [ia, ib] : across) {
-    if (std::optional<Measurement> m = match(ia, ib, true)) across_matches.push_back(*m);
+    if (std::optional<Measurement> m = match(ia, ib, true, std::nullopt)) {
+      across_matches.push_back(*m);
+    }
   }
   stats.matched = static_cast<int>(within_matches.size() + across_matches.size()) -
                   static_cast<int>(external.size());
@@ -577,6 +583,7 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
 
   // --- Optimisation; switched-off loops are removed and the rest optimised again ---
   std::optional<PoseGraphResult> optimized;
+  const auto optimize = [&]() -> absl::Status {
   for (int round = 0; round < options.max_rounds; ++round) {
     absl::StatusOr<PoseGraphResult> r = OptimizePoseGraph(graph, options.optimizer);
     if (!r.ok()) return r.status();
@@ -610,6 +617,96 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
     stats.switched_off += static_cast<int>(removed.size());
     graph = std::move(kept);
     edge_loop = std::move(kept_loop);
+  }
+  return absl::OkStatus();
+  };
+  if (absl::Status s = optimize(); !s.ok()) return s;
+
+  // --- 5. Loops by proximity in the optimised poses ---
+  // Frames joined by links or loops, and drifted stretches of one frame, bring places near each
+  // other that the local poses kept apart. Node pairs of one component within loop_radius_m in
+  // the optimised poses, not tried yet and more than min_hops constraints apart, are matched
+  // with their optimised relative pose as the seed (across frames with the cross-frame filters;
+  // no support is needed, the cycle check sees the component), and the graph optimised again.
+  std::set<std::pair<int, int>> tried;
+  for (const auto& [ia, ib] : within) tried.insert(std::minmax(ia, ib));
+  for (const auto& [ia, ib] : across) tried.insert(std::minmax(ia, ib));
+  for (int pass = 0; pass < options.proximity_passes && options.max_candidates_per_node > 0;
+       ++pass) {
+    std::map<NodeId, int> component_of;
+    for (int c = 0; c < static_cast<int>(optimized->components.size()); ++c) {
+      for (NodeId id : optimized->components[c]) component_of[id] = c;
+    }
+    const auto position = [&](int i) { return optimized->poses.at(table.ids[i]).translation(); };
+    const double cell = options.loop_radius_m;
+    std::map<std::pair<int64_t, int64_t>, std::vector<int>> grid;
+    const auto cell_of = [&](const Eigen::Vector2d& p) {
+      return std::make_pair(static_cast<int64_t>(std::floor(p.x() / cell)),
+                            static_cast<int64_t>(std::floor(p.y() / cell)));
+    };
+    for (int i = 0; i < n; ++i) {
+      if (!table.node(map, i)->scan.points.empty()) grid[cell_of(position(i))].push_back(i);
+    }
+    std::vector<std::pair<int, int>> near;
+    for (int ib = 0; ib < n; ++ib) {
+      if (table.node(map, ib)->scan.points.empty()) continue;
+      std::set<int> near_in_graph = {ib};
+      std::vector<int> layer = {ib};
+      for (int hop = 0; hop < options.min_hops && !layer.empty(); ++hop) {
+        std::vector<int> next;
+        for (int i : layer) {
+          for (int j : adjacency[i]) {
+            if (near_in_graph.insert(j).second) next.push_back(j);
+          }
+        }
+        layer = std::move(next);
+      }
+      const auto [cx, cy] = cell_of(position(ib));
+      std::vector<std::pair<double, int>> close;
+      for (int64_t dx = -1; dx <= 1; ++dx) {
+        for (int64_t dy = -1; dy <= 1; ++dy) {
+          auto it = grid.find({cx + dx, cy + dy});
+          if (it == grid.end()) continue;
+          for (int ia : it->second) {
+            if (ia >= ib || near_in_graph.count(ia) > 0 || tried.count({ia, ib}) > 0 ||
+                component_of.at(table.ids[ia]) != component_of.at(table.ids[ib])) {
+              continue;
+            }
+            const double d = (position(ia) - position(ib)).norm();
+            if (d <= options.loop_radius_m) close.emplace_back(d, ia);
+          }
+        }
+      }
+      std::sort(close.begin(), close.end());
+      if (static_cast<int>(close.size()) > options.max_candidates_per_node) {
+        close.resize(options.max_candidates_per_node);
+      }
+      for (const auto& [d, ia] : close) {
+        near.emplace_back(ia, ib);
+        tried.insert({ia, ib});
+      }
+    }
+    stats.candidates_proximity += static_cast<int>(near.size());
+    int accepted_here = 0;
+    for (const auto& [ia, ib] : near) {
+      const bool across_frames = table.node(map, ia)->frame != table.node(map, ib)->frame;
+      const Pose2 seed = Pose2::Between(optimized->poses.at(table.ids[ia]),
+                                        optimized->poses.at(table.ids[ib]));
+      std::optional<Measurement> m = match(ia, ib, across_frames, seed);
+      if (!m.has_value()) continue;
+      ++stats.matched;
+      absl::StatusOr<bool> ok = passes_cycle_check(*m);
+      if (!ok.ok()) return ok.status();
+      if (!*ok) {
+        ++stats.rejected_by_cycle_check;
+        continue;
+      }
+      accept(*m, across_frames, 0);
+      ++accepted_here;
+    }
+    if (accepted_here == 0) break;
+    for (PoseGraphNode& node : graph.nodes) node.pose = optimized->poses.at(node.id);
+    if (absl::Status s = optimize(); !s.ok()) return s;
   }
   stats.accepted -= stats.switched_off;
 

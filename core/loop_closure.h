@@ -45,11 +45,16 @@ namespace panoloc::core {
 //     places with the same frame offset; a single match that nearly every point confirms is rare
 //     in aliased places too (corridors are ambiguous or PARTIAL and never get here).
 //  4. Pose graph: nodes = map nodes, initial poses the local ones with each frame placed by the
-//     first accepted constraint that reaches it (breadth first over frames, from the lowest
-//     frame id of each component); optimised with switchable loop constraints
+//     first accepted constraint (or measured link) that reaches it (breadth first over frames,
+//     from the lowest frame id of each component); optimised with switchable loop constraints
 //     (core/pose_graph_optimizer.h). Loops the optimiser switches off are removed and the graph
 //     optimised again (at most `max_rounds` times), so that a result never rests on a
 //     constraint the optimiser rejected.
+//  5. Proximity: node pairs of one component within `loop_radius_m` of each other in the
+//     optimised poses (frames joined by measured links or loops, stretches of a frame that
+//     drifted apart) that were not candidates yet are matched with their optimised relative pose
+//     as one more seed, verified, cycle-checked and optimised again (`proximity_passes` times
+//     while any is accepted).
 //
 // Stateless; thread-compatible (the map is only read).
 
@@ -102,6 +107,9 @@ struct LoopClosureOptions {
   PoseGraphOptions optimizer;
   // Re-optimisations after removing switched-off loops, >= 1.
   int max_rounds = 3;
+  // Passes of step 5 (candidates by proximity in the optimised poses, then optimised again),
+  // >= 0; 0 turns it off.
+  int proximity_passes = 2;
 };
 
 absl::Status Validate(const LoopClosureOptions& options);
@@ -144,6 +152,7 @@ struct LoopClosureStats {
   // Candidates matched (within frames / across frames), and of them:
   int candidates_within = 0;
   int candidates_across = 0;
+  int candidates_proximity = 0;  // step 5, by proximity in the optimised poses
   int matched = 0;                // accepted, unambiguous, COMPLETE verified matches
   int rejected_by_cycle_check = 0;
   int rejected_by_support = 0;    // cross-frame matches without enough agreeing support

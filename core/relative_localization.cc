@@ -456,21 +456,4 @@ PoseWithCovariance Concatenate(const PoseWithCovariance& X, const PoseWithCovari
   return out;
 }
 
-PoseWithCovariance Invert(const PoseWithCovariance& X) {
-  // X^-1 = (-x cos phi - y sin phi, x sin phi - y cos phi, -phi).
-  const double c = std::cos(X.pose.phi());
-  const double s = std::sin(X.pose.phi());
-  const double x = X.pose.x();
-  const double y = X.pose.y();
-  Eigen::Matrix3d j;
-  j << -c, -s, x * s - y * c,  //
-      s, -c, x * c + y * s,    //
-      0.0, 0.0, -1.0;
-  PoseWithCovariance out;
-  out.pose = X.pose.inverse();
-  out.covariance = j * X.covariance * j.transpose();
-  out.covariance = 0.5 * (out.covariance + out.covariance.transpose());
-  return out;
-}
-
 }  // namespace panoloc::core

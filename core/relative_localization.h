@@ -164,10 +164,6 @@ struct PoseWithCovariance {
 // (6.30) is the special case of a dX whose translation and rotation are uncorrelated.
 PoseWithCovariance Concatenate(const PoseWithCovariance& X, const PoseWithCovariance& dX);
 
-// The inverse displacement X^-1 with the covariance J C_X J^T, J the Jacobian of the inverse at
-// X (the first-order propagation of (6.29) applied to X^-1).
-PoseWithCovariance Invert(const PoseWithCovariance& X);
-
 }  // namespace panoloc::core
 
 #endif  // PANOLOC_CORE_RELATIVE_LOCALIZATION_H_

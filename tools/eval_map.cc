@@ -133,6 +133,12 @@ core::LoopClosureOptions LoopClosureOptionsForSensor(const core::SensorInfo& sen
   core::LoopClosureOptions options;
   options.matcher = engine.matcher;
   options.verification = engine.verification;
+  // The cycle check at chi2 30 instead of the 99 % quantile (11.34): the sequential
+  // constraints that the pass recovers from MAPPING's node covariances are optimistic, by a
+  // median squared Mahalanobis error against the reference of 5 to 10 on the development logs
+  // Intel and ACES where 2.37 is expected, so that at 11.34 true loops were turned away (Intel
+  // with raw odometry: all-pairs mean 92 cm at 11.34, 63 cm at 30; ACES 252 / 243 cm).
+  options.cycle_check.max_chi2 = 30.0;
   return options;
 }
 

@@ -242,6 +242,54 @@ TEST(LoopClosureTest, JoinsTwoFramesOfOneDrive) {
   EXPECT_LT(e.mean_rad, 1.0 * kDegToRad);
 }
 
+// The same split, but the frames related by a measured link (EdgeAttributes::measured) that is
+// 0.5 m and 5 degrees off, with a covariance that says so, and no candidates across frames by
+// signature: the link joins the frames, and the loops that the proximity pass (step 5) finds in
+// the optimised poses correct them.
+TEST(LoopClosureTest, ProximityLoopsCorrectFramesJoinedByAPoorLink) {
+  const MappedDrive drive = MapScenario("lab_c_drive");
+  ASSERT_EQ(drive.map.num_frames(), 1);
+  ASSERT_GE(drive.map.num_nodes(), 6);
+  const std::vector<NodeId> ids = drive.map.NodeIds();
+  const NodeId at = ids[ids.size() / 2];
+  GraphMap split = SplitIntoTwoFrames(drive.map, at);
+  const NodeId before = ids[ids.size() / 2 - 1];
+  EdgeAttributes link;
+  link.kind = EdgeKind::kTopological;
+  const Pose2 way = Pose2::Between(drive.map.FindNode(before)->pose, drive.map.FindNode(at)->pose);
+  link.measured = MeasuredDisplacement{
+      way * Pose2(0.4, -0.3, 5.0 * kDegToRad),
+      Eigen::Vector3d(0.25, 0.25, std::pow(5.0 * kDegToRad, 2)).asDiagonal()};
+  ASSERT_TRUE(split.AddEdge({before, at, link}).ok());
+  LoopClosureOptions options = OptionsFor(drive.sensor);
+  options.cross_frame_candidates = 0;
+  const auto run = [&](int passes) {
+    options.proximity_passes = passes;
+    absl::StatusOr<LoopClosureResult> result = CloseLoops(split, options);
+    EXPECT_TRUE(result.ok()) << result.status();
+    return *result;
+  };
+  const LoopClosureResult linked_only = run(0);
+  EXPECT_EQ(linked_only.stats.frame_links, 1);
+  EXPECT_EQ(linked_only.num_components, 1);
+  const LoopClosureResult corrected = run(2);
+  EXPECT_EQ(corrected.num_components, 1);
+  EXPECT_GT(corrected.stats.candidates_proximity, 0);
+  int across = 0;
+  for (const LoopConstraint& loop : corrected.loops) {
+    across += loop.across_frames && !loop.switched_off ? 1 : 0;
+  }
+  EXPECT_GE(across, 1);
+  const PairErrors poor = AllPairErrors(linked_only, drive.truth);
+  const PairErrors e = AllPairErrors(corrected, drive.truth);
+  SCOPED_TRACE(testing::Message() << "link only: mean " << poor.mean_m << " m; with proximity "
+                                  << e.mean_m << " m, " << across << " loops across");
+  EXPECT_GT(poor.max_m, 0.2);
+  EXPECT_LT(e.mean_m, 0.05) << "max " << e.max_m;
+  EXPECT_LT(e.max_m, 0.15);
+  EXPECT_LT(e.mean_rad, 1.0 * kDegToRad);
+}
+
 // A false loop (1.5 m and 20 degrees off the truth, with a confident covariance) between the
 // first node and the last is turned away by the cycle check; with the check disabled, the
 // switchable constraint switches it off and the map stays right.
@@ -293,6 +341,7 @@ TEST(LoopClosureTest, DefaultsArePinned) {
   EXPECT_DOUBLE_EQ(o.min_cross_frame_inlier_fraction, 0.8);
   EXPECT_DOUBLE_EQ(o.min_sigma_m, 0.01);
   EXPECT_EQ(o.max_rounds, 3);
+  EXPECT_EQ(o.proximity_passes, 2);
 }
 
 }  // namespace

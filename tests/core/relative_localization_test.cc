@@ -633,35 +633,5 @@ TEST(ConcatenateTest, CovarianceMatchesMonteCarlo) {
   }
 }
 
-TEST(InvertTest, UndoesAConcatenationAndPropagatesTheCovarianceToFirstOrder) {
-  Eigen::Matrix3d c;
-  c << 9e-4, -2e-4, 1e-4,  //
-      -2e-4, 4e-4, 5e-5,   //
-      1e-4, 5e-5, 1e-4;
-  const PoseWithCovariance x{Pose2(2.0, 0.5, DegToRad(-30.0)), c};
-  const PoseWithCovariance inv = Invert(x);
-  const Pose2 identity = x.pose * inv.pose;
-  EXPECT_NEAR(identity.translation().norm(), 0.0, 1e-12);
-  EXPECT_NEAR(identity.phi(), 0.0, 1e-12);
-  // Inverting twice gives the pose and covariance back (J(X^-1) J(X) = I).
-  const PoseWithCovariance back = Invert(inv);
-  EXPECT_NEAR((back.pose.translation() - x.pose.translation()).norm(), 0.0, 1e-12);
-  EXPECT_NEAR(back.pose.phi(), x.pose.phi(), 1e-12);
-  EXPECT_LT((back.covariance - c).cwiseAbs().maxCoeff(), 1e-15);
-  // Against the Jacobian by central differences.
-  const auto f = [](const Eigen::Vector3d& v) {
-    const Pose2 p = Pose2(v(0), v(1), v(2)).inverse();
-    return Eigen::Vector3d(p.x(), p.y(), p.phi());
-  };
-  const Eigen::Vector3d v0(x.pose.x(), x.pose.y(), x.pose.phi());
-  Eigen::Matrix3d j;
-  for (int k = 0; k < 3; ++k) {
-    Eigen::Vector3d h = Eigen::Vector3d::Zero();
-    h(k) = 1e-6;
-    j.col(k) = (f(v0 + h) - f(v0 - h)) / 2e-6;
-  }
-  EXPECT_LT((j * c * j.transpose() - inv.covariance).cwiseAbs().maxCoeff(), 1e-12);
-}
-
 }  // namespace
 }  // namespace panoloc::core
