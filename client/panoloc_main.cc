@@ -362,6 +362,10 @@ void PrintEdge(const v1::Edge& e) {
                 v1::TopologicalDirective_Name(e.directive()).c_str());
   }
   if (e.has_length()) std::printf(" length=%.2f m", e.length_m());
+  if (e.has_measured()) {
+    std::printf(" measured=(%.3f, %.3f, %.2f deg)", e.measured().x_m(), e.measured().y_m(),
+                e.measured().theta_rad() * 180.0 / M_PI);
+  }
   std::printf("\n");
 }
 

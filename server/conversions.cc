@@ -497,6 +497,10 @@ void ToProto(const core::Edge& edge, v1::Edge* out) {
   out->set_directive(static_cast<v1::TopologicalDirective>(static_cast<int>(a.directive)));
   out->set_has_length(a.length_m.has_value());
   out->set_length_m(a.length_m.value_or(0.0));
+  if (a.measured.has_value()) {
+    ToProto(a.measured->T_from_to, out->mutable_measured());
+    ToProto(a.measured->covariance, out->mutable_measured_covariance());
+  }
 }
 
 absl::StatusOr<core::Edge> EdgeFromProto(const v1::Edge& edge, const std::string& field) {
@@ -521,6 +525,17 @@ absl::StatusOr<core::Edge> EdgeFromProto(const v1::Edge& edge, const std::string
   a.bearing_rad = edge.bearing_rad();
   a.directive = static_cast<core::TopologicalDirective>(static_cast<int>(edge.directive()));
   if (edge.has_length()) a.length_m = edge.length_m();
+  if (edge.has_measured() != edge.has_measured_covariance()) {
+    return Invalid(field + ".measured", "needs both the displacement and its covariance");
+  }
+  if (edge.has_measured()) {
+    absl::StatusOr<core::Pose2> pose = PoseFromProto(edge.measured(), field + ".measured");
+    if (!pose.ok()) return pose.status();
+    absl::StatusOr<Eigen::Matrix3d> covariance =
+        CovarianceFromProto(edge.measured_covariance(), field + ".measured_covariance");
+    if (!covariance.ok()) return covariance.status();
+    a.measured = core::MeasuredDisplacement{*pose, *covariance};
+  }
   if (absl::Status st = core::Validate(a); !st.ok()) {
     return Invalid(field, std::string(st.message()));
   }

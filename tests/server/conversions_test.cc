@@ -314,6 +314,11 @@ TEST(ConversionsTest, MapArchiveRoundTrip) {
   ASSERT_TRUE(second.ok());
   core::Edge edge{*first, *second, {}};
   edge.attributes.length_m = 1.2;
+  Eigen::Matrix3d way;
+  way << 4e-2, 1e-3, 2e-4,  //
+      1e-3, 9e-2, -3e-4,    //
+      2e-4, -3e-4, 1e-3;
+  edge.attributes.measured = core::MeasuredDisplacement{core::Pose2(1.1, 0.4, 0.25), way};
   ASSERT_TRUE(map.AddEdge(edge).ok());
 
   panoloc::v1::MapArchive archive;
@@ -326,6 +331,23 @@ TEST(ConversionsTest, MapArchiveRoundTrip) {
   EXPECT_NEAR(back->FindNode(*second)->pose.x(), 1.0, kTolerance);
   EXPECT_EQ(back->FindNode(*second)->scan.size(), segments->size());
   EXPECT_EQ(*back->FindEdge(*first, *second)->attributes.length_m, 1.2);
+  // The measured displacement of the edge survives the archive.
+  const std::optional<core::MeasuredDisplacement>& measured =
+      back->FindEdge(*first, *second)->attributes.measured;
+  ASSERT_TRUE(measured.has_value());
+  EXPECT_NEAR(measured->T_from_to.x(), 1.1, kTolerance);
+  EXPECT_NEAR(measured->T_from_to.phi(), 0.25, kTolerance);
+  EXPECT_LT((measured->covariance - way).cwiseAbs().maxCoeff(), 1e-15);
+  // Half of one, or a covariance that is not positive definite, is refused with the field.
+  panoloc::v1::MapArchive half = archive;
+  half.mutable_edges(0)->clear_measured_covariance();
+  EXPECT_EQ(MapFromProto(half).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(MapFromProto(half).status().message()), HasSubstr("edges[0].measured"));
+  panoloc::v1::MapArchive singular = archive;
+  for (int k = 0; k < singular.edges(0).measured_covariance().values_size(); ++k) {
+    singular.mutable_edges(0)->mutable_measured_covariance()->set_values(k, 0.0);
+  }
+  EXPECT_EQ(MapFromProto(singular).status().code(), absl::StatusCode::kInvalidArgument);
 
   panoloc::v1::MapArchive dangling = archive;
   dangling.mutable_edges(0)->set_to(77);
