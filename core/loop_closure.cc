@@ -264,23 +264,27 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
   }
 
   // --- 2. Candidates ---
+  // The nodes within min_hops constraints of node `ib`, itself included (BFS): never candidates.
+  const auto within_hops = [&](int ib) {
+    std::set<int> near_in_graph = {ib};
+    std::vector<int> layer = {ib};
+    for (int hop = 0; hop < options.min_hops && !layer.empty(); ++hop) {
+      std::vector<int> next;
+      for (int i : layer) {
+        for (int j : adjacency[i]) {
+          if (near_in_graph.insert(j).second) next.push_back(j);
+        }
+      }
+      layer = std::move(next);
+    }
+    return near_in_graph;
+  };
   std::vector<std::pair<int, int>> within;  // (reference, test) indices, reference older
   if (options.max_candidates_per_node > 0) {
     for (int ib = 0; ib < n; ++ib) {
       const Node& b = *table.node(map, ib);
       if (b.scan.points.empty()) continue;
-      // Nodes within min_hops sequential constraints are not candidates (BFS).
-      std::set<int> near_in_graph = {ib};
-      std::vector<int> layer = {ib};
-      for (int hop = 0; hop < options.min_hops && !layer.empty(); ++hop) {
-        std::vector<int> next;
-        for (int i : layer) {
-          for (int j : adjacency[i]) {
-            if (near_in_graph.insert(j).second) next.push_back(j);
-          }
-        }
-        layer = std::move(next);
-      }
+      const std::set<int> near_in_graph = within_hops(ib);
       absl::StatusOr<std::vector<NodeId>> close =
           map.NodesWithinRadius(b.frame, b.pose.translation(), options.loop_radius_m);
       if (!close.ok()) return close.status();
@@ -650,17 +654,7 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
     std::vector<std::pair<int, int>> near;
     for (int ib = 0; ib < n; ++ib) {
       if (table.node(map, ib)->scan.points.empty()) continue;
-      std::set<int> near_in_graph = {ib};
-      std::vector<int> layer = {ib};
-      for (int hop = 0; hop < options.min_hops && !layer.empty(); ++hop) {
-        std::vector<int> next;
-        for (int i : layer) {
-          for (int j : adjacency[i]) {
-            if (near_in_graph.insert(j).second) next.push_back(j);
-          }
-        }
-        layer = std::move(next);
-      }
+      const std::set<int> near_in_graph = within_hops(ib);
       const auto [cx, cy] = cell_of(position(ib));
       std::vector<std::pair<double, int>> close;
       for (int64_t dx = -1; dx <= 1; ++dx) {
