@@ -126,19 +126,28 @@ Eigen::Matrix3d ScanNoise(const ScanNoiseSigmas& sigmas, const SegmentScan& test
       // the seam at the index pulse (3.2.5) the warp jumps by kappa there, the samples on either
       // side move the same way and the line moves by about kappa / 2 times their mean lateral
       // distance from the beam through the seam, while at its mean point it would vanish.
-      const int n = static_cast<int>(std::max(1.0, std::round(2.0 * 3.141592653589793 / step)));
+      // Samples per turn, bounded so that no sensor step (the entry points refuse steps below
+      // 1e-5 rad) can overflow the count; and at most kMaxWarpSamples samples of a segment are
+      // averaged, evenly spread (every scanner here has fewer per turn, so none is skipped).
+      constexpr double kMaxSamplesPerTurn = 1 << 22;
+      constexpr int kMaxWarpSamples = 4096;
+      const int n = static_cast<int>(
+          std::clamp(std::round(2.0 * 3.141592653589793 / step), 1.0, kMaxSamplesPerTurn));
       const int first = std::clamp(l.first_index, 0, n - 1);
-      const int count = (l.last_index - first + n) % n + 1;
+      const int count = (std::clamp(l.last_index, 0, n - 1) - first + n) % n + 1;
+      const int stride = (count + kMaxWarpSamples - 1) / kMaxWarpSamples;
       const double span = l.rho_e_rad - l.rho_s_rad;
       double sum = 0.0;
-      for (int i = 0; i < count; ++i) {
+      int used = 0;
+      for (int i = 0; i < count; i += stride) {
+        ++used;
         const int u = (first + i) % n;
         const double theta = l.rho_s_rad + (count > 1 ? span * i / (count - 1.0) : 0.0);
         const double c = std::cos(theta - l.alpha_rad);
         if (!(c > 1e-3)) continue;
         sum += (static_cast<double>(u) / n - 0.5) * -l.a_m * std::sin(theta - l.alpha_rad) / c;
       }
-      warp = sum / count;
+      warp = sum / used;
     }
     return Eigen::Vector2d(std::abs(l.v2.dot(beam)), warp);
   };

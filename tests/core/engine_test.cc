@@ -6,6 +6,7 @@
 #include <cmath>
 #include <random>
 
+#include "core/engine_internal.h"
 #include "core/segment_extractor.h"
 #include "hw/polygon_world.h"
 
@@ -258,6 +259,39 @@ TEST_F(EngineTest, OdometryIsAnOptionalPriorOnly) {
     EXPECT_EQ(e->status, PoseStatus::kComplete) << e->DebugString();
     ExpectNear(e->pose, Truth(start_, truth_world), 0.02, 0.5 * kDeg);
   }
+}
+
+}  // namespace
+}  // namespace panoloc::core
+
+namespace panoloc::core {
+namespace {
+
+// The per-scan noise model stays bounded whatever a scan that bypassed the entry points' checks
+// says: a step of 1e-9 rad (6e9 samples a turn, beyond int) and a segment over 2^30 samples give
+// a finite covariance after at most a few thousand samples, not an overflow or a 2^30-step loop.
+TEST(ScanNoiseTest, StaysBoundedForAbsurdSensorSteps) {
+  SegmentScan scan;
+  scan.sensor.field_of_view_rad = 2.0 * 3.141592653589793;
+  scan.sensor.angular_resolution_rad = 1e-9;
+  LineSegment l;
+  l.a_m = 2.0;
+  l.alpha_rad = 0.3;
+  l.mean = Eigen::Vector2d(2.0 * std::cos(0.3), 2.0 * std::sin(0.3));
+  l.v2 = Eigen::Vector2d(std::cos(0.3), std::sin(0.3));
+  l.rho_s_rad = 0.1;
+  l.rho_e_rad = 0.5;
+  l.num_points = 100;
+  l.first_index = 0;
+  l.last_index = 1 << 30;
+  scan.segments = {l, l};
+  scan.segments[1].alpha_rad = 1.9;
+  scan.segments[1].v2 = Eigen::Vector2d(std::cos(1.9), std::sin(1.9));
+  const std::vector<SegmentPair> pairs = {{0, 0}, {1, 1}};
+  EngineOptions options;
+  const Eigen::Matrix3d c = engine_internal::ScanNoise(options, scan, scan, pairs);
+  EXPECT_TRUE(c.allFinite());
+  EXPECT_GT(c(2, 2), 0.0);
 }
 
 }  // namespace
