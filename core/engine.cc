@@ -797,11 +797,11 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
         scan, raw, StepFromPreviousScan(scan, odometry_delta, index), estimate);
     if (!carried.ok()) return carried.status();
     if (*carried) return estimate;
-    // The scan's pose in the current frame as far as the odometry or the motion model know it.
+    // The scan's pose in the current frame as the odometry has it, when it is given (the motion
+    // model's guess is not a measurement: neither a bridge nor a link is made from it).
     std::optional<PoseWithCovariance> here;
-    if (have_pose_) here = Bridge(odometry_delta);
-    if (here.has_value() && odometry_delta.has_value() &&
-        MaxTranslationSigma(here->covariance) <= options_.max_frame_sigma_m) {
+    if (have_pose_ && odometry_delta.has_value()) here = Concatenate(pose_, *odometry_delta);
+    if (here.has_value() && MaxTranslationSigma(here->covariance) <= options_.max_frame_sigma_m) {
       // The odometry bridges the scan (issue: a failed match neither freezes the pose nor opens
       // a frame); its error model grows the covariance.
       pose_ = *here;
@@ -823,10 +823,7 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
       // Without an estimate every node was a reference already.
       if (have_pose_) {
         if (const std::optional<PoseHypothesis> place = Rejoin(scan, kNoFrame, refs)) {
-          // The way is measured only by the odometry here: the motion model is a guess.
-          const std::optional<PoseWithCovariance> way =
-              odometry_delta.has_value() ? here : std::nullopt;
-          if (absl::Status s = AdoptRejoined(scan, raw, *place, way, estimate); !s.ok()) {
+          if (absl::Status s = AdoptRejoined(scan, raw, *place, here, estimate); !s.ok()) {
             return s;
           }
           return estimate;
@@ -835,8 +832,8 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
       // An unrecognized place: a new initial node and coordinate system (6.4.2, case 2), linked
       // to the previous node, with the way the odometry measured when it did.
       const NodeId previous = last_node_;
-      const bool measured = here.has_value() && odometry_delta.has_value() &&
-                            previous != kNoNode && map_.FindNode(previous)->frame == frame_;
+      const bool measured =
+          here.has_value() && previous != kNoNode && map_.FindNode(previous)->frame == frame_;
       absl::StatusOr<NodeId> id = AddNodeHere(scan, raw, /*new_frame=*/true, estimate);
       if (!id.ok()) return id.status();
       if (absl::Status s = measured ? LinkAcrossFrames(previous, *here, *id, {}, estimate)

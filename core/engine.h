@@ -341,13 +341,9 @@ class Engine {
                              const PoseHypothesis& place,
                              const std::optional<PoseWithCovariance>& here,
                              PoseEstimate& estimate);
-  // The current pose moved over a scan the laser could not place (engine_links.cc): by the
-  // odometry's displacement when given, else by the motion model (the last displacement, or
-  // standing still, with motion_sigma_m / motion_sigma_rad), (6.28)-(6.30).
-  PoseWithCovariance Bridge(const std::optional<PoseWithCovariance>& odometry) const;
   // A topological edge from -> to between two frames (Link) that also records the displacement
-  // measured on the way (EdgeAttributes::measured): the scan at `here` in from's frame and at
-  // `there` in to's frame. Nothing when the edge exists.
+  // measured on the way (EdgeAttributes::measured; engine_links.cc): the scan at `here` in from's
+  // frame and at `there` in to's frame. Nothing when the edge exists.
   absl::Status LinkAcrossFrames(NodeId from, const PoseWithCovariance& here, NodeId to,
                                 const PoseWithCovariance& there, PoseEstimate& estimate);
 

@@ -1,6 +1,5 @@
-// kBestMatch, kMapping and kLocalizeOnly between the laser's localizations: the pose carried over
-// a scan the laser could not place, and the displacement recorded on an edge into another frame,
-// so that the frames of one map stay related for the pose graph (core/loop_closure.h).
+// kMapping between the laser's localizations: the displacement recorded on an edge into another
+// frame, so that the frames of one map stay related for the pose graph (core/loop_closure.h).
 
 #include <cmath>
 
@@ -26,14 +25,6 @@ PoseWithCovariance FromNode(const Node& node, const PoseWithCovariance& here) {
 }
 
 }  // namespace
-
-PoseWithCovariance Engine::Bridge(const std::optional<PoseWithCovariance>& odometry) const {
-  if (odometry.has_value()) return Concatenate(pose_, *odometry);  // (6.28)-(6.30)
-  // The motion model: the last displacement, or standing still, with the unknown motion's sigmas.
-  const double s_t = options_.motion_sigma_m, s_r = options_.motion_sigma_rad;
-  return Concatenate(pose_, {last_motion_.value_or(Pose2()),
-                             Eigen::Vector3d(s_t * s_t, s_t * s_t, s_r * s_r).asDiagonal()});
-}
 
 absl::Status Engine::LinkAcrossFrames(NodeId from, const PoseWithCovariance& here, NodeId to,
                                       const PoseWithCovariance& there, PoseEstimate& estimate) {

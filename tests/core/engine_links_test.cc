@@ -1,8 +1,9 @@
-// The map-based modes between the laser's localizations (core/engine_links.cc): the odometry
-// bridges a scan the laser cannot place (PREDICTED, in the same frame), and an edge into a new
-// frame records the displacement measured on the way (EdgeAttributes::measured), which the
-// loop-closure pass joins the frames by. On the real intel excerpt (a 180 degree SICK), with the
-// corrected poses as both the truth and, where a test gives odometry, the odometry.
+// The map-based modes between the laser's localizations (core/engine.cc, engine_links.cc): the
+// odometry bridges a scan the laser cannot place (PREDICTED, in the same frame), and an edge
+// into a new frame records the displacement measured on the way (EdgeAttributes::measured),
+// which the loop-closure pass joins the frames by. On the real intel excerpt (a 180 degree
+// SICK), with the corrected poses as both the truth and, where a test gives odometry, the
+// odometry.
 
 #include <gtest/gtest.h>
 
