@@ -1,12 +1,17 @@
 # One test executable per source folder; every test is registered with CTest.
 function(panoloc_add_test name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "SERIAL" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gmock GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
     PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   panoloc_set_warnings(${name})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  if(ARG_SERIAL)
+    # A test that measures the service's rate must not share the cores with other tests.
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES RUN_SERIAL TRUE)
+  else()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  endif()
 endfunction()
 
 panoloc_add_test(core_test
@@ -118,8 +123,9 @@ target_compile_definitions(client_test PRIVATE PANOLOC_CLI="$<TARGET_FILE:panolo
 add_dependencies(client_test panoloc)
 
 # The bounded load test of the service: 50 pose subscribers and 4 batch jobs for 30 s over a real
-# loopback server (also run under AddressSanitizer in CI).
-panoloc_add_test(load_test
+# loopback server (also run under AddressSanitizer in CI), alone: its rate must not depend on what
+# other tests run beside it (CI once kept 4.4 of 5 scans/s under ASan beside the Radish evaluation).
+panoloc_add_test(load_test SERIAL
   SOURCES
     server/load_test.cc
   LIBS panoloc::server panoloc::client panoloc::hw
