@@ -9,6 +9,7 @@ add_library(panoloc_core
   graph_map.cc
   line_segment.cc
   loop_closure.cc
+  loop_closure_presets.cc
   matcher_internal.cc
   place_signature.cc
   similarity.cc

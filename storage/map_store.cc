@@ -1,7 +1,9 @@
 #include "storage/map_store.h"
 
+#include <algorithm>
 #include <array>
 #include <chrono>
+#include <cmath>
 #include <iterator>
 #include <map>
 #include <optional>
@@ -122,14 +124,28 @@ absl::StatusOr<std::vector<MapInfo>> MapStore::ListMaps() {
       StatementRef stmt, db_->Prepare("SELECT m.map_id, m.name, m.created_unix_s, "
                                       "(SELECT count(*) FROM frames f WHERE f.map_id = m.map_id), "
                                       "(SELECT count(*) FROM nodes n WHERE n.map_id = m.map_id), "
-                                      "(SELECT count(*) FROM edges e WHERE e.map_id = m.map_id) "
+                                      "(SELECT count(*) FROM edges e WHERE e.map_id = m.map_id), "
+                                      "m.revision, m.global_revision, "
+                                      "(SELECT count(DISTINCT n.component_id) FROM nodes n "
+                                      "WHERE n.map_id = m.map_id) "
                                       "FROM maps m ORDER BY m.map_id"));
   std::vector<MapInfo> maps;
   while (true) {
     PANOLOC_ASSIGN_OR_RETURN(bool row, stmt->Step());
     if (!row) break;
-    maps.push_back(MapInfo{stmt->ColumnInt64(0), stmt->ColumnText(1), stmt->ColumnDouble(2),
-                           stmt->ColumnInt64(3), stmt->ColumnInt64(4), stmt->ColumnInt64(5)});
+    MapInfo info;
+    info.id = stmt->ColumnInt64(0);
+    info.name = stmt->ColumnText(1);
+    info.created_unix_s = stmt->ColumnDouble(2);
+    info.num_frames = stmt->ColumnInt64(3);
+    info.num_nodes = stmt->ColumnInt64(4);
+    info.num_edges = stmt->ColumnInt64(5);
+    info.revision = stmt->ColumnInt64(6);
+    if (!stmt->ColumnIsNull(7)) {
+      info.global_revision = stmt->ColumnInt64(7);
+      info.num_components = stmt->ColumnInt64(8);
+    }
+    maps.push_back(std::move(info));
   }
   return maps;
 }
@@ -288,12 +304,20 @@ absl::Status MapStore::WriteEdge(MapId map, const core::Edge& edge) {
   return absl::OkStatus();
 }
 
+absl::Status MapStore::BumpRevision(MapId map) {
+  PANOLOC_ASSIGN_OR_RETURN(
+      StatementRef stmt, db_->Prepare("UPDATE maps SET revision = revision + 1 WHERE map_id = ?1"));
+  PANOLOC_RETURN_IF_ERROR(stmt->BindInt64(1, map));
+  return stmt->Run();
+}
+
 absl::Status MapStore::Write(MapId map, const MapUpdate& update) {
   PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
   PANOLOC_RETURN_IF_ERROR(RequireMap(map));
   for (const core::Frame& frame : update.frames) PANOLOC_RETURN_IF_ERROR(WriteFrame(map, frame));
   for (const core::Node& node : update.nodes) PANOLOC_RETURN_IF_ERROR(WriteNode(map, node));
   for (const core::Edge& edge : update.edges) PANOLOC_RETURN_IF_ERROR(WriteEdge(map, edge));
+  if (!update.empty()) PANOLOC_RETURN_IF_ERROR(BumpRevision(map));
   return txn.Commit();
 }
 
@@ -315,7 +339,8 @@ absl::Status MapStore::SaveEdge(MapId map, const core::Edge& edge) {
   return Write(map, update);
 }
 
-absl::Status MapStore::SaveMap(MapId map, const core::GraphMap& graph) {
+absl::Status MapStore::SaveMap(MapId map, const core::GraphMap& graph,
+                               const std::optional<GlobalPoses>& global) {
   PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
   PANOLOC_RETURN_IF_ERROR(RequireMap(map));
   for (core::FrameId id : graph.FrameIds()) {
@@ -325,7 +350,151 @@ absl::Status MapStore::SaveMap(MapId map, const core::GraphMap& graph) {
     PANOLOC_RETURN_IF_ERROR(WriteNode(map, *graph.FindNode(id)));
   }
   for (const core::Edge& edge : graph.Edges()) PANOLOC_RETURN_IF_ERROR(WriteEdge(map, edge));
+  PANOLOC_RETURN_IF_ERROR(BumpRevision(map));
+  if (global.has_value()) {
+    PANOLOC_ASSIGN_OR_RETURN(int64_t revision, Revision(map));
+    PANOLOC_RETURN_IF_ERROR(WriteGlobalPosesInTransaction(map, *global, revision));
+  }
   return txn.Commit();
+}
+
+absl::StatusOr<int64_t> MapStore::Revision(MapId map) {
+  PANOLOC_ASSIGN_OR_RETURN(StatementRef stmt,
+                           db_->Prepare("SELECT revision FROM maps WHERE map_id = ?1"));
+  PANOLOC_RETURN_IF_ERROR(stmt->BindInt64(1, map));
+  PANOLOC_ASSIGN_OR_RETURN(bool row, stmt->Step());
+  if (!row) return absl::NotFoundError(absl::StrCat("map ", map, " not found"));
+  return stmt->ColumnInt64(0);
+}
+
+absl::Status MapStore::WriteGlobalPosesInTransaction(MapId map, const GlobalPoses& poses,
+                                                     int64_t revision) {
+  for (const auto& [id, g] : poses.nodes) {
+    const core::Pose2& p = g.pose;
+    const bool bounded = std::isfinite(p.x()) && std::isfinite(p.y()) && std::isfinite(p.phi()) &&
+                         std::abs(p.x()) <= core::kMaxCoordinateM &&
+                         std::abs(p.y()) <= core::kMaxCoordinateM;
+    if (!bounded) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "node ", id, ": the global pose must be finite with |x|, |y| <= ", core::kMaxCoordinateM));
+    }
+    if (g.component < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("node ", id, ": component ", g.component, " must be >= 0"));
+    }
+  }
+  PANOLOC_ASSIGN_OR_RETURN(std::vector<core::NodeId> stored, NodeIds(map));
+  for (core::NodeId id : stored) {
+    if (poses.nodes.count(id) == 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("node ", id, " of map ", map, " has no global pose"));
+    }
+  }
+  if (poses.nodes.size() != stored.size()) {
+    for (const auto& [id, g] : poses.nodes) {
+      if (!std::binary_search(stored.begin(), stored.end(), id)) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("a global pose for node ", id, ", which map ", map, " does not have"));
+      }
+    }
+  }
+  PANOLOC_ASSIGN_OR_RETURN(
+      StatementRef update,
+      db_->Prepare("UPDATE nodes SET global_x_m = ?3, global_y_m = ?4, global_phi_rad = ?5, "
+                   "component_id = ?6 WHERE map_id = ?1 AND node_id = ?2"));
+  for (const auto& [id, g] : poses.nodes) {
+    update->Reset();
+    PANOLOC_RETURN_IF_ERROR(update->BindInt64(1, map));
+    PANOLOC_RETURN_IF_ERROR(update->BindInt64(2, id));
+    PANOLOC_RETURN_IF_ERROR(update->BindDouble(3, g.pose.x()));
+    PANOLOC_RETURN_IF_ERROR(update->BindDouble(4, g.pose.y()));
+    PANOLOC_RETURN_IF_ERROR(update->BindDouble(5, g.pose.phi()));
+    PANOLOC_RETURN_IF_ERROR(update->BindInt64(6, g.component));
+    PANOLOC_RETURN_IF_ERROR(update->Run());
+  }
+  PANOLOC_ASSIGN_OR_RETURN(
+      StatementRef mark, db_->Prepare("UPDATE maps SET global_revision = ?2 WHERE map_id = ?1"));
+  PANOLOC_RETURN_IF_ERROR(mark->BindInt64(1, map));
+  PANOLOC_RETURN_IF_ERROR(mark->BindInt64(2, revision));
+  return mark->Run();
+}
+
+absl::Status MapStore::WriteGlobalPoses(MapId map, const GlobalPoses& poses) {
+  PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
+  PANOLOC_ASSIGN_OR_RETURN(int64_t revision, Revision(map));
+  if (revision != poses.revision) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("map ", map, " changed while its global poses were computed (revision ",
+                     poses.revision, ", now ", revision, "); they were not stored"));
+  }
+  PANOLOC_RETURN_IF_ERROR(WriteGlobalPosesInTransaction(map, poses, revision));
+  return txn.Commit();
+}
+
+absl::Status MapStore::ClearGlobalPoses(MapId map) {
+  PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
+  PANOLOC_RETURN_IF_ERROR(RequireMap(map));
+  PANOLOC_RETURN_IF_ERROR(db_->Execute(absl::StrCat(
+      "UPDATE nodes SET global_x_m = NULL, global_y_m = NULL, global_phi_rad = NULL, "
+      "component_id = NULL WHERE map_id = ",
+      map, "; UPDATE maps SET global_revision = NULL WHERE map_id = ", map, ";")));
+  return txn.Commit();
+}
+
+absl::StatusOr<std::optional<GlobalPoses>> MapStore::LoadGlobalPosesInTransaction(MapId map) {
+  PANOLOC_ASSIGN_OR_RETURN(StatementRef head,
+                           db_->Prepare("SELECT global_revision FROM maps WHERE map_id = ?1"));
+  PANOLOC_RETURN_IF_ERROR(head->BindInt64(1, map));
+  PANOLOC_ASSIGN_OR_RETURN(bool found, head->Step());
+  if (!found) return absl::NotFoundError(absl::StrCat("map ", map, " not found"));
+  if (head->ColumnIsNull(0)) return std::optional<GlobalPoses>();
+  GlobalPoses poses;
+  poses.revision = head->ColumnInt64(0);
+  PANOLOC_ASSIGN_OR_RETURN(
+      StatementRef stmt,
+      db_->Prepare("SELECT node_id, global_x_m, global_y_m, global_phi_rad, component_id FROM "
+                   "nodes WHERE map_id = ?1 ORDER BY node_id"));
+  PANOLOC_RETURN_IF_ERROR(stmt->BindInt64(1, map));
+  while (true) {
+    PANOLOC_ASSIGN_OR_RETURN(bool row, stmt->Step());
+    if (!row) break;
+    const core::NodeId id = stmt->ColumnInt64(0);
+    int present = 0;
+    for (int k = 1; k <= 4; ++k) present += stmt->ColumnIsNull(k) ? 0 : 1;
+    if (present == 0) continue;  // added after the optimisation
+    if (present != 4) {
+      return absl::DataLossError(
+          absl::StrCat("map ", map, " node ", id, ": a global pose with missing values"));
+    }
+    GlobalPose g;
+    g.pose = core::Pose2(stmt->ColumnDouble(1), stmt->ColumnDouble(2), stmt->ColumnDouble(3));
+    g.component = stmt->ColumnInt64(4);
+    if (!std::isfinite(g.pose.x()) || !std::isfinite(g.pose.y()) || g.component < 0) {
+      return absl::DataLossError(
+          absl::StrCat("map ", map, " node ", id, ": an invalid global pose"));
+    }
+    poses.nodes.emplace(id, g);
+  }
+  return std::optional<GlobalPoses>(std::move(poses));
+}
+
+absl::StatusOr<std::optional<GlobalPoses>> MapStore::LoadGlobalPoses(MapId map) {
+  PANOLOC_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  PANOLOC_ASSIGN_OR_RETURN(std::optional<GlobalPoses> poses, LoadGlobalPosesInTransaction(map));
+  PANOLOC_RETURN_IF_ERROR(txn.Commit());
+  return poses;
+}
+
+absl::StatusOr<StoredMap> MapStore::LoadStoredMap(MapId map, const LoadOptions& options) {
+  PANOLOC_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  StoredMap stored;
+  PANOLOC_ASSIGN_OR_RETURN(stored.graph, LoadMapInTransaction(map, options));
+  PANOLOC_ASSIGN_OR_RETURN(stored.revision, Revision(map));
+  PANOLOC_ASSIGN_OR_RETURN(stored.global, LoadGlobalPosesInTransaction(map));
+  PANOLOC_RETURN_IF_ERROR(txn.Commit());
+  return stored;
 }
 
 absl::StatusOr<std::vector<core::NodeId>> MapStore::NodeIds(MapId map) {
@@ -383,6 +552,13 @@ absl::StatusOr<core::Node> MapStore::LoadNode(MapId map, core::NodeId id,
 absl::StatusOr<core::GraphMap> MapStore::LoadMap(MapId map, const LoadOptions& options) {
   PANOLOC_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  PANOLOC_ASSIGN_OR_RETURN(core::GraphMap graph, LoadMapInTransaction(map, options));
+  PANOLOC_RETURN_IF_ERROR(txn.Commit());
+  return graph;
+}
+
+absl::StatusOr<core::GraphMap> MapStore::LoadMapInTransaction(MapId map,
+                                                              const LoadOptions& options) {
   PANOLOC_RETURN_IF_ERROR(RequireMap(map));
   core::GraphMap graph;
   const auto corrupt = [map](const absl::Status& s, const std::string& what) {
@@ -496,7 +672,6 @@ absl::StatusOr<core::GraphMap> MapStore::LoadMap(MapId map, const LoadOptions& o
       }
     }
   }
-  PANOLOC_RETURN_IF_ERROR(txn.Commit());
   return graph;
 }
 

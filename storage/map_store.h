@@ -2,7 +2,9 @@
 #define PANOLOC_STORAGE_MAP_STORE_H_
 
 #include <cstdint>
+#include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -31,6 +33,9 @@ namespace panoloc::storage {
 //         displacement measured_x_m, measured_y_m, measured_phi_rad, measured_c_xx ...
 //         measured_c_phiphi (upper triangle), all NULL or none; PK (map_id, from_node, to_node))
 //   edge_waypoints(map_id, from_node, to_node -> edges, seq, x_m, y_m; PK (..., seq))
+// Since version 5: maps.revision (every Write / SaveMap of the map adds 1) and
+// maps.global_revision (NULL: no global poses), nodes.global_x_m, global_y_m, global_phi_rad,
+// component_id (all NULL or none).
 // Every reference cascades on delete. Enum values on disk are those of core and never change.
 // The schema is created and upgraded by ordered migrations keyed on PRAGMA user_version, each in
 // its own transaction; a file newer than this build is refused (FailedPrecondition).
@@ -53,6 +58,41 @@ struct MapInfo {
   int64_t num_frames = 0;
   int64_t num_nodes = 0;
   int64_t num_edges = 0;
+  // Increases with every write of the map's frames, nodes or edges (0 for a new map).
+  int64_t revision = 0;
+  // The revision the stored global poses were computed for; absent without global poses.
+  std::optional<int64_t> global_revision;
+  // Distinct components among the nodes' global poses (0 without).
+  int64_t num_components = 0;
+
+  bool has_global_poses() const { return global_revision.has_value(); }
+  // The map changed after its global poses were computed: they do not cover the nodes added
+  // since and may be wrong for those rewritten, so a reader must not take them as current.
+  bool global_poses_stale() const {
+    return global_revision.has_value() && *global_revision != revision;
+  }
+};
+
+// A node's pose in its connected component (core::LoopClosureResult): T_component_node.
+struct GlobalPose {
+  core::Pose2 pose;
+  int64_t component = 0;  // >= 0
+};
+
+// The global poses of a map as computed for one revision of it.
+struct GlobalPoses {
+  int64_t revision = 0;
+  std::map<core::NodeId, GlobalPose> nodes;
+};
+
+// A map with its revision and its stored global poses, read in one transaction.
+struct StoredMap {
+  core::GraphMap graph;
+  int64_t revision = 0;
+  // Absent when the map has none. Nodes added after the optimisation have none (absent from
+  // `nodes`).
+  std::optional<GlobalPoses> global;
+  bool global_stale() const { return global.has_value() && global->revision != revision; }
 };
 
 struct MapStoreOptions {
@@ -101,8 +141,28 @@ class MapStore {
   absl::Status SaveFrame(MapId map, const core::Frame& frame);
   absl::Status SaveNode(MapId map, const core::Node& node);
   absl::Status SaveEdge(MapId map, const core::Edge& edge);
-  // Writes every frame, node and edge of `graph` (one transaction).
-  absl::Status SaveMap(MapId map, const core::GraphMap& graph);
+  // Writes every frame, node and edge of `graph` (one transaction). With `global`, also the
+  // global poses (as WriteGlobalPoses, its revision ignored: they are stored as computed for
+  // the revision this write makes), so that an imported map never has half of them.
+  absl::Status SaveMap(MapId map, const core::GraphMap& graph,
+                       const std::optional<GlobalPoses>& global = std::nullopt);
+
+  // The map's current revision. NotFound for an unknown map.
+  absl::StatusOr<int64_t> Revision(MapId map);
+  // Stores the global poses of every node of the map, computed for `poses.revision`, in one
+  // transaction, replacing any earlier ones; the revision is not changed. NotFound for an
+  // unknown map; FailedPrecondition when the map's revision is no longer poses.revision (it was
+  // changed while they were computed; nothing is written); InvalidArgument for a non-finite
+  // pose or one beyond core::kMaxCoordinateM, a negative component, a node the map does not
+  // have, or a node of the map without one.
+  absl::Status WriteGlobalPoses(MapId map, const GlobalPoses& poses);
+  // Removes the global poses (the map then has none). NotFound for an unknown map.
+  absl::Status ClearGlobalPoses(MapId map);
+  // The stored global poses (absent when none), as computed for their revision, which
+  // MapInfo::global_revision / Revision compare with the map's.
+  absl::StatusOr<std::optional<GlobalPoses>> LoadGlobalPoses(MapId map);
+  // LoadMap, the revision and the global poses in one read transaction.
+  absl::StatusOr<StoredMap> LoadStoredMap(MapId map, const LoadOptions& options = {});
 
   // The whole map, ready to be continued (new ids follow the stored ones). DataLoss naming the
   // row for a corrupt or truncated blob or rows that do not form a valid graph.
@@ -125,6 +185,11 @@ class MapStore {
   absl::Status WriteEdge(MapId map, const core::Edge& edge);
   absl::Status WriteScan(MapId map, core::NodeId node, ScanKind kind,
                          const std::vector<uint8_t>& blob);
+  absl::Status BumpRevision(MapId map);
+  absl::Status WriteGlobalPosesInTransaction(MapId map, const GlobalPoses& poses,
+                                             int64_t revision);
+  absl::StatusOr<core::GraphMap> LoadMapInTransaction(MapId map, const LoadOptions& options);
+  absl::StatusOr<std::optional<GlobalPoses>> LoadGlobalPosesInTransaction(MapId map);
 
   std::unique_ptr<Database> db_;
 };

@@ -150,6 +150,20 @@ ALTER TABLE edges ADD COLUMN measured_c_yphi REAL;
 ALTER TABLE edges ADD COLUMN measured_c_phiphi REAL;
 )sql";
 
+// Schema version 5: global poses (core::CloseLoops, the server's OptimizeMap). A map has a
+// revision that every write of its frames, nodes or edges increases, and global_revision, the
+// revision its global poses were computed for (NULL: none); a node has its pose in its
+// connected component and the component's number, all NULL when it has none (every node of an
+// earlier version, and a node added after the optimisation).
+constexpr char kSchemaV5[] = R"sql(
+ALTER TABLE maps ADD COLUMN revision INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE maps ADD COLUMN global_revision INTEGER;
+ALTER TABLE nodes ADD COLUMN global_x_m REAL;
+ALTER TABLE nodes ADD COLUMN global_y_m REAL;
+ALTER TABLE nodes ADD COLUMN global_phi_rad REAL;
+ALTER TABLE nodes ADD COLUMN component_id INTEGER;
+)sql";
+
 struct Migration {
   int to_version;
   const char* sql;
@@ -160,6 +174,7 @@ constexpr Migration kMigrations[] = {
     {2, kSchemaV2},
     {3, kSchemaV3},
     {4, kSchemaV4},
+    {5, kSchemaV5},
 };
 static_assert(std::size(kMigrations) == kStoreSchemaVersion);
 

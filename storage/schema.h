@@ -12,7 +12,9 @@ namespace panoloc::storage {
 // The schema of a panoloc database file, shared by MapStore and JobStore (one file holds both).
 // Version 1: the maps (see map_store.h). Version 2 adds the batch jobs (see job_store.h).
 // Version 3 adds the job counters n_predicted and n_ambiguous (in place: ALTER TABLE).
-inline constexpr int kStoreSchemaVersion = 4;
+// Version 4 adds an edge's measured displacement. Version 5 adds a map's revision and the
+// nodes' global poses with the revision they were computed for (in place: ALTER TABLE).
+inline constexpr int kStoreSchemaVersion = 5;
 // PRAGMA application_id of a panoloc file: "PLOC".
 inline constexpr int64_t kStoreApplicationId = 0x504C4F43;
 

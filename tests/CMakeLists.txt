@@ -25,6 +25,7 @@ panoloc_add_test(core_test
     core/graph_map_test.cc
     core/line_segment_test.cc
     core/loop_closure_test.cc
+    core/loop_closure_presets_test.cc
     core/place_signature_test.cc
     core/point_matcher_test.cc
     core/pose2_test.cc
@@ -81,6 +82,7 @@ panoloc_add_test(real_log_test
 
 panoloc_add_test(storage_test
   SOURCES
+    storage/global_poses_test.cc
     storage/job_store_test.cc
     storage/map_store_crash_test.cc
     storage/map_store_test.cc

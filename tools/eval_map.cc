@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/engine.h"
+#include "core/loop_closure_presets.h"
 #include "core/scan.h"
 #include "core/segment_extractor.h"
 
@@ -128,20 +129,6 @@ BandErrors ScoreAllPairs(const std::map<core::NodeId, core::Pose2>& poses,
   return out;
 }
 
-core::LoopClosureOptions LoopClosureOptionsForSensor(const core::SensorInfo& sensor) {
-  const core::EngineOptions engine = core::EngineOptionsForSensor(sensor, core::EngineMode::kMapping);
-  core::LoopClosureOptions options;
-  options.matcher = engine.matcher;
-  options.verification = engine.verification;
-  // The cycle check at chi2 30 instead of the 99 % quantile (11.34): the sequential
-  // constraints that the pass recovers from MAPPING's node covariances are optimistic, by a
-  // median squared Mahalanobis error against the reference of 5 to 10 on the development logs
-  // Intel and ACES where 2.37 is expected, so that at 11.34 true loops were turned away (Intel
-  // with raw odometry: all-pairs mean 92 cm at 11.34, 63 cm at 30; ACES 252 / 243 cm).
-  options.cycle_check.max_chi2 = 30.0;
-  return options;
-}
-
 absl::StatusOr<MapReport> EvaluateMap(const hw::CarmenLog& log, const MapOptions& options) {
   if (absl::Status s = Validate(options); !s.ok()) return s;
   const std::vector<const hw::LaserRecord*> keyframes = Keyframes(log, options.max_scans);
@@ -197,7 +184,7 @@ absl::StatusOr<MapReport> EvaluateMap(const hw::CarmenLog& log, const MapOptions
   if (options.loops && !map.empty()) {
     const auto loop_start = std::chrono::steady_clock::now();
     absl::StatusOr<core::LoopClosureResult> closed =
-        core::CloseLoops(map, LoopClosureOptionsForSensor(sensor));
+        core::CloseLoops(map, core::LoopClosureOptionsForSensor(sensor));
     if (!closed.ok()) return closed.status();
     report.loop_closure_time_s = Seconds(loop_start);
     report.optimization_time_s = closed->summary.time_s;

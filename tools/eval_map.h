@@ -95,14 +95,10 @@ struct MapReport {
 // Runs MAPPING over the keyframes of `log` (segments by core::ExtractSegments with default
 // options, engine options by core::EngineOptionsForSensor(sensor, kMapping), odometry as
 // options.odometry), remembers which keyframe made each node, and with options.loops runs
-// core::CloseLoops with the engine's matcher and verification options. InvalidArgument for
-// invalid options or a log without laser records; errors of the engine and of the pass are
-// passed on.
+// core::CloseLoops with core::LoopClosureOptionsForSensor (core/loop_closure_presets.h, the
+// server's OptimizeMap uses the same). InvalidArgument for invalid options or a log without
+// laser records; errors of the engine and of the pass are passed on.
 absl::StatusOr<MapReport> EvaluateMap(const hw::CarmenLog& log, const MapOptions& options);
-
-// The loop-closure options EvaluateMap uses for a sensor: the defaults with the engine's
-// matcher and verification for that sensor in kMapping.
-core::LoopClosureOptions LoopClosureOptionsForSensor(const core::SensorInfo& sensor);
 
 // A readable multi-line summary (each line ending in '\n'); `log_name` heads it.
 std::string FormatMapReport(const MapReport& report, std::string_view log_name);
