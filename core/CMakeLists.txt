@@ -11,6 +11,7 @@ add_library(panoloc_core
   loop_closure.cc
   loop_closure_presets.cc
   matcher_internal.cc
+  occupancy_grid.cc
   place_signature.cc
   similarity.cc
   point_matcher.cc

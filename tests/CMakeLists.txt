@@ -63,6 +63,13 @@ panoloc_add_test(matcher_test
   LIBS panoloc::core panoloc::hw
 )
 
+# The occupancy grid export (map_server PGM + YAML) on synthetic rooms with known walls.
+panoloc_add_test(occupancy_grid_test
+  SOURCES
+    core/occupancy_grid_test.cc
+  LIBS panoloc::core
+)
+
 # The pose-graph optimiser (Ceres) on synthetic graphs with known truth.
 panoloc_add_test(pose_graph_test
   SOURCES
