@@ -1,10 +1,17 @@
 #include "core/verified_relocalization.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <algorithm>
+#include <array>
+#include <atomic>
 #include <cmath>
+#include <functional>
+#include <mutex>
 #include <optional>
+#include <thread>
 #include <tuple>
+#include <utility>
 
 #include "absl/base/internal/raw_logging.h"
 #include "absl/container/flat_hash_map.h"
@@ -12,6 +19,7 @@
 #include "core/place_signature.h"
 #include "core/pose2.h"
 #include "core/relative_localization.h"
+#include "core/scan_points.h"
 
 namespace panoloc::core {
 namespace {
@@ -44,6 +52,32 @@ void RaiseAlong(const Eigen::Vector2d& w_node, double node_phi, double min_sigma
   if (along < wanted) covariance.topLeftCorner<2, 2>() += (wanted - along) * w * w.transpose();
 }
 
+// Whether the node has points to verify against: its scan's, or its raw scan's (a stored map
+// keeps the raw samples, not the points).
+bool HasPoints(const Node& node) {
+  return !node.scan.points.empty() || (node.raw_scan.has_value() && !node.raw_scan->empty());
+}
+
+// The index of the node's points (see HasPoints).
+PointIndex NodeIndex(const Node& node, const PointMatchOptions& options) {
+  if (!node.scan.points.empty() || !node.raw_scan.has_value()) {
+    return PointIndex(node.scan.points, options);
+  }
+  return PointIndex(MakeScanPoints(*node.raw_scan), options);
+}
+
+// Whether a position lies within 3 sigma of the prior's (see VerifiedRelocalizationOptions::
+// prior); `slack_m2` is added to the variance along both axes.
+bool WithinPrior(const PoseHypothesis& prior, FrameId frame, const Pose2& pose,
+                 const Eigen::Matrix3d& covariance, double slack_m2) {
+  if (frame != prior.frame) return false;
+  const Eigen::Vector2d d = pose.translation() - prior.pose.translation();
+  const Eigen::Matrix2d c = prior.covariance.topLeftCorner<2, 2>() +
+                            covariance.topLeftCorner<2, 2>() +
+                            (1e-6 + slack_m2) * Eigen::Matrix2d::Identity();
+  return d.dot(c.ldlt().solve(d)) <= 9.0;
+}
+
 // Adds an accepted hypothesis; two refined to the same place are one, the better verified one
 // stays.
 void AddAccepted(VerifiedRelocalizationHypothesis v, const VerificationOptions& o,
@@ -61,7 +95,7 @@ void AddAccepted(VerifiedRelocalizationHypothesis v, const VerificationOptions& 
 
 // Ranks the accepted hypotheses by verified score, sets the ambiguity flag and the confidence
 // from those scores, and keeps the best max_hypotheses.
-void RankVerified(std::vector<VerifiedRelocalizationHypothesis> accepted,
+void RankVerified(std::vector<VerifiedRelocalizationHypothesis> accepted, int scan_segments,
                   const VerifiedRelocalizationOptions& options,
                   VerifiedRelocalizationResult& result) {
   std::stable_sort(
@@ -81,17 +115,72 @@ void RankVerified(std::vector<VerifiedRelocalizationHypothesis> accepted,
     }
     // A weak best (few inliers) is no confident answer either: the right place may be among
     // the nodes that were not searched, and nothing at hand contradicts the best.
+    result.best_score = s1;
+    result.runner_up_score = s2;
     result.ambiguous =
         (s2 > 0.0 && s2 >= options.ambiguity_ratio * s1) || s1 < options.min_confident_score;
-    if (!result.ambiguous && s1 > 0.0) {
-      const double margin = 1.0 - s2 / s1;
-      result.confidence = std::clamp(margin / options.confidence_full_margin, 0.0, 1.0);
-    }
+    const double s = std::max(s1, 1.0);
+    const double margin = std::clamp(1.0 - s2 / s, 0.0, 1.0);
+    const std::array<double, 6> x = {1.0,
+                                     margin,
+                                     best.evidence.InlierFraction(),
+                                     best.evidence.ViolationFraction(),
+                                     std::log(s / 100.0),
+                                     std::log(std::max(scan_segments, 1))};
+    double z = 0.0;
+    for (size_t i = 0; i < x.size(); ++i) z += options.confidence_weights[i] * x[i];
+    result.confidence = 1.0 / (1.0 + std::exp(-z));
+    result.confident = !result.ambiguous && result.confidence >= options.min_confidence;
   }
   if (static_cast<int>(accepted.size()) > options.max_hypotheses) {
     accepted.resize(options.max_hypotheses);
   }
   result.hypotheses = std::move(accepted);
+}
+
+// The caller's check, asked by every worker before each unit of work; the first failure stops
+// them all and is kept. Thread-safe.
+class StopFlag {
+ public:
+  explicit StopFlag(const RelocalizationCheck& check) : check_(check) {}
+  // False once a check failed (this one or an earlier one).
+  bool Check() {
+    if (stopped_.load(std::memory_order_acquire)) return false;
+    if (!check_) return true;
+    absl::Status s = check_();
+    if (s.ok()) return true;
+    std::lock_guard<std::mutex> lock(mu_);
+    if (status_.ok()) status_ = std::move(s);
+    stopped_.store(true, std::memory_order_release);
+    return false;
+  }
+  absl::Status status() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return status_;
+  }
+
+ private:
+  const RelocalizationCheck& check_;
+  std::atomic<bool> stopped_{false};
+  std::mutex mu_;
+  absl::Status status_;
+};
+
+// Runs work(0) ... work(n - 1), thread t of `threads` taking t, t + threads, ...; each item only
+// after stop.Check() passed.
+void ForEachShared(size_t n, int threads, StopFlag& stop, const std::function<void(size_t)>& work) {
+  const size_t used = std::min(static_cast<size_t>(std::max(threads, 1)), std::max<size_t>(n, 1));
+  const auto share = [&](size_t k) {
+    for (size_t i = k; i < n; i += used) {
+      if (!stop.Check()) return;
+      work(i);
+    }
+  };
+  std::vector<std::thread> workers;
+  workers.reserve(used - 1);
+  for (size_t k = 1; k < used; ++k) workers.emplace_back(share, k);
+  share(0);
+  for (std::thread& w : workers) w.join();
 }
 
 }  // namespace
@@ -109,10 +198,25 @@ absl::Status Validate(const VerifiedRelocalizationOptions& o) {
   if (!(o.min_confident_score >= 0.0) || !std::isfinite(o.min_confident_score)) {
     return absl::InvalidArgumentError("min_confident_score must be finite and >= 0");
   }
-  if (!(o.confidence_full_margin > 0.0 && o.confidence_full_margin <= 1.0)) {
-    return absl::InvalidArgumentError("confidence_full_margin must be in (0, 1]");
+  for (double w : o.confidence_weights) {
+    if (!std::isfinite(w)) return absl::InvalidArgumentError("confidence_weights must be finite");
+  }
+  if (!(o.min_confidence >= 0.0 && o.min_confidence <= 1.0)) {
+    return absl::InvalidArgumentError("min_confidence must be in [0, 1]");
   }
   return absl::OkStatus();
+}
+
+VerifiedRelocalizationOptions VerifiedRelocalizationOptionsForSensor(const SensorInfo& sensor) {
+  const EngineOptions engine = EngineOptionsForSensor(sensor, EngineMode::kMapping);
+  VerifiedRelocalizationOptions options;
+  options.relocalization.matcher = engine.matcher;
+  options.relocalization.min_similarity = engine.min_similarity;
+  options.relocalization.scan_angle_offset_sigma_steps = engine.scan_angle_offset_sigma_steps;
+  options.relocalization.scan_heading_sigma_rad = engine.scan_heading_sigma_rad;
+  options.relocalization.scan_range_drift_sigma_m = engine.scan_range_drift_sigma_m;
+  options.verification = engine.verification;
+  return options;
 }
 
 VerifiedRelocalizationResult VerifyRelocalization(const SegmentScan& scan, const GraphMap& map,
@@ -133,11 +237,10 @@ VerifiedRelocalizationResult VerifyRelocalization(const SegmentScan& scan, const
   for (size_t rank = 0; rank < dp.hypotheses.size(); ++rank) {
     const PoseHypothesis& h = dp.hypotheses[rank];
     const Node* node = map.FindNode(h.node);
-    if (node == nullptr || node->scan.points.empty()) continue;
+    if (node == nullptr || !HasPoints(*node)) continue;
     auto it = node_index.find(node->id);
-    if (it == node_index.end()) {
-      it = node_index.emplace(node->id, PointIndex(node->scan.points, vo.points)).first;
-    }
+    if (it == node_index.end())
+      it = node_index.emplace(node->id, NodeIndex(*node, vo.points)).first;
     // The hypothesis's pose is node.pose (+) T_node_scan (6.28); its relative pose is the seed.
     const Pose2 seed = node->pose.inverse() * h.pose;
     const VerifiedMatch verified = VerifyMatch(scan, node->scan, scan_index, it->second, no_dp,
@@ -162,12 +265,21 @@ VerifiedRelocalizationResult VerifyRelocalization(const SegmentScan& scan, const
     }
     AddAccepted(std::move(v), vo, accepted);
   }
-  RankVerified(std::move(accepted), options, result);
+  RankVerified(std::move(accepted), scan.size(), options, result);
   return result;
 }
 
 VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const GraphMap& map,
                                                 const VerifiedRelocalizationOptions& options) {
+  absl::StatusOr<VerifiedRelocalizationResult> result =
+      RelocalizeVerified(scan, map, options, RelocalizationCheck());
+  ABSL_RAW_CHECK(result.ok(), "RelocalizeVerified without a check failed");
+  return *std::move(result);
+}
+
+absl::StatusOr<VerifiedRelocalizationResult> RelocalizeVerified(
+    const SegmentScan& scan, const GraphMap& map, const VerifiedRelocalizationOptions& options,
+    const RelocalizationCheck& check) {
   ABSL_RAW_CHECK(Validate(options).ok(), "invalid VerifiedRelocalizationOptions");
   VerifiedRelocalizationResult result;
   const std::vector<NodeId> ids = map.NodeIds();
@@ -175,6 +287,8 @@ VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const G
   if (scan.points.empty() || scan.segments.empty() || ids.empty()) return result;
   const VerificationOptions& vo = options.verification;
   const RelocalizationOptions& ro = options.relocalization;
+  StopFlag stop(check);
+  if (!stop.Check()) return stop.status();
 
   // The candidates: the nodes of the highest place signature scores, ties in node order.
   const PlaceSignature query = ComputePlaceSignature(scan, ro.signature);
@@ -182,12 +296,13 @@ VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const G
   scored.reserve(ids.size());
   for (size_t k = 0; k < ids.size(); ++k) {
     const Node& node = *map.FindNode(ids[k]);
-    if (node.scan.points.empty()) continue;
+    if (!HasPoints(node)) continue;
+    if (options.prior.has_value() && node.frame != options.prior->frame) continue;
     scored.emplace_back(
         PlaceSignatureScore(query, ComputePlaceSignature(node.scan, ro.signature), ro.signature),
         static_cast<int>(k));
   }
-  const size_t keep = options.max_candidates > 0
+  const size_t keep = options.max_candidates > 0 && !options.prior.has_value()
                           ? std::min(scored.size(), static_cast<size_t>(options.max_candidates))
                           : scored.size();
   std::partial_sort(scored.begin(), scored.begin() + keep, scored.end(),
@@ -195,26 +310,40 @@ VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const G
                       return a.first > b.first || (a.first == b.first && a.second < b.second);
                     });
   scored.resize(keep);
+  if (!stop.Check()) return stop.status();
 
   // Each candidate by the DP alone (no floor shared across references: a right node whose Q is
   // well below a wrong one's is still searched to the end), with the more and weaker hypotheses
   // that verification wants (VerificationOptions::dp_hypotheses), each verified; a hypothesis
   // whose segments fail to localize it comes in with its lock's transform, which the
-  // refinement corrects (VerifyMatch).
+  // refinement corrects (VerifyMatch). The candidates are independent, so threads share them
+  // out without changing the result.
   MatcherOptions matcher = ro.matcher;
   matcher.prior.reset();
   matcher.max_hypotheses = std::max(matcher.max_hypotheses, vo.dp_hypotheses);
   matcher.min_hypothesis_ratio = std::min(matcher.min_hypothesis_ratio, vo.dp_hypothesis_ratio);
+  const int threads = std::max(1, ro.matcher.num_threads);
   std::vector<MatchResult> dp(scored.size());
+  ForEachShared(scored.size(), threads, stop, [&](size_t c) {
+    dp[c] = MatchScans(scan, map.FindNode(ids[scored[c].second])->scan, matcher);
+  });
+  if (!stop.Check()) return stop.status();
+  result.nodes_matched = static_cast<int>(scored.size());
   // (Q, candidate, hypothesis): the DP's hypotheses over all candidates.
   std::vector<std::tuple<double, int, int>> all;
   for (size_t c = 0; c < scored.size(); ++c) {
     const Node& node = *map.FindNode(ids[scored[c].second]);
-    dp[c] = MatchScans(scan, node.scan, matcher);
-    ++result.nodes_matched;
     for (size_t i = 0; i < dp[c].hypotheses.size(); ++i) {
-      const double q = dp[c].hypotheses[i].q;
-      all.emplace_back(q, static_cast<int>(c), static_cast<int>(i));
+      const MatchHypothesis& h = dp[c].hypotheses[i];
+      if (options.prior.has_value() &&
+          !WithinPrior(*options.prior, node.frame,
+                       node.pose * (h.relative.status == LocalizationStatus::kFailed
+                                        ? h.T_lock
+                                        : h.relative.T_ref_test),
+                       node.covariance, 0.25)) {
+        continue;
+      }
+      all.emplace_back(h.q, static_cast<int>(c), static_cast<int>(i));
     }
   }
   // The best max_verified of them by Q (5.5), ties in candidate order, are verified.
@@ -231,16 +360,26 @@ VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const G
     const auto& [key, c, i] = all[j];
     chosen[c].hypotheses.push_back(dp[c].hypotheses[i]);
   }
-  const PointIndex scan_index(scan.points, vo.points);
-  std::vector<VerifiedRelocalizationHypothesis> accepted;
+  std::vector<size_t> to_verify;
   for (size_t c = 0; c < scored.size(); ++c) {
-    if (chosen[c].empty()) continue;
+    if (!chosen[c].empty()) to_verify.push_back(c);
+  }
+  const PointIndex scan_index(scan.points, vo.points);
+  std::vector<VerifiedMatch> verified(to_verify.size());
+  ForEachShared(to_verify.size(), threads, stop, [&](size_t t) {
+    const size_t c = to_verify[t];
     const Node& node = *map.FindNode(ids[scored[c].second]);
-    const PointIndex node_index(node.scan.points, vo.points);
-    const VerifiedMatch verified = VerifyMatch(scan, node.scan, scan_index, node_index, chosen[c],
-                                               std::nullopt, vo, matcher.localization);
-    for (size_t i = 0; i < verified.hypotheses.size(); ++i) {
-      const VerifiedHypothesis& h = verified.hypotheses[i];
+    const PointIndex node_index = NodeIndex(node, vo.points);
+    verified[t] = VerifyMatch(scan, node.scan, scan_index, node_index, chosen[c], std::nullopt, vo,
+                              matcher.localization);
+  });
+  if (!stop.Check()) return stop.status();
+  // Merged in candidate order, as one thread would have found them.
+  std::vector<VerifiedRelocalizationHypothesis> accepted;
+  for (size_t t = 0; t < to_verify.size(); ++t) {
+    const Node& node = *map.FindNode(ids[scored[to_verify[t]].second]);
+    for (size_t i = 0; i < verified[t].hypotheses.size(); ++i) {
+      const VerifiedHypothesis& h = verified[t].hypotheses[i];
       ++result.verified;
       if (!h.accepted) {
         ++result.rejected;
@@ -261,10 +400,14 @@ VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const G
       p.q = h.q;
       const int smaller = std::min(scan.size(), node.scan.size());
       p.similarity = smaller > 0 ? h.q / smaller : 0.0;
+      if (options.prior.has_value() &&
+          !WithinPrior(*options.prior, p.frame, p.pose, p.covariance, 0.0)) {
+        continue;
+      }
       AddAccepted(std::move(v), vo, accepted);
     }
   }
-  RankVerified(std::move(accepted), options, result);
+  RankVerified(std::move(accepted), scan.size(), options, result);
   return result;
 }
 

@@ -1,9 +1,13 @@
 #ifndef PANOLOC_CORE_VERIFIED_RELOCALIZATION_H_
 #define PANOLOC_CORE_VERIFIED_RELOCALIZATION_H_
 
+#include <array>
+#include <functional>
+#include <optional>
 #include <vector>
 
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "core/engine.h"
 #include "core/graph_map.h"
 #include "core/line_segment.h"
@@ -18,9 +22,10 @@
 // segments paired anew at the refined pose and localized (6.12)-(6.18) for the status and the
 // covariance, the unbound-direction test for the partial case of 6.2.2); the hypotheses the
 // points contradict are dropped, the others re-ranked by their verified score, and the
-// ambiguity flag is set from those scores. A confidence in [0, 1] says how far the best answer
-// stands out from the best distinct runner-up (EvaluateRelocalization in tools/eval_relocalize.h
-// measures how often an answer at each confidence is right).
+// ambiguity flag is set from those scores. A confidence in [0, 1] estimates the probability that
+// the best answer is right, from its margin over the best distinct runner-up and its evidence
+// (calibrated on real logs: EvaluateRelocalization in tools/eval_relocalize.h measures how often
+// an answer at each confidence is right).
 //
 // Pure computation; thread-compatible (no state).
 
@@ -54,14 +59,39 @@ struct VerifiedRelocalizationOptions {
   // development logs intel and ACES (226 queries): no confident answer wrong, 82 confident;
   // with 0.8 and no floor 110 confident, 6 of them wrong; right answers scored mostly 150 to 300.
   double min_confident_score = 100.0;
-  // The confidence of an unambiguous answer (see VerifiedRelocalizationResult::confidence) is
-  // the margin 1 - s_2 / s_1 of the best verified score s_1 over the best distinct runner-up's
-  // s_2 (0 without one), mapped linearly from [0, confidence_full_margin] onto
-  // [0, 1], in (0, 1].
-  double confidence_full_margin = 0.5;
+  // The confidence of an answer (VerifiedRelocalizationResult::confidence) is the logistic
+  // 1 / (1 + exp(-w . x)) of the evidence x = (1, margin 1 - s_2 / s_1 of the best verified score
+  // s_1 over the best distinct runner-up's s_2 (0 without one), the best's inlier fraction, its
+  // violation fraction, ln(s_1 / 100), ln(segments of the scan)), an estimate of the probability
+  // that the best hypothesis is right (within 10 cm / 3 degrees of the truth). The weights were
+  // fitted by logistic regression (Newton's method, ridge 1e-3) to the 673 answered queries of
+  // the development logs intel and ACES (every odd keyframe against the map of the even ones,
+  // panoloc-eval relocalize --stride 1 --rows_out); CSAIL and Freiburg 079 were held out. Fitted
+  // on one of the two logs and scored on the other, the answers of confidence >= 0.98 not flagged
+  // ambiguous were right 63 of 63 and 88 of 88 times. The inlier fraction's weight is negative
+  // given the others: a corridor's alias fits its walls as well as the truth, and what tells
+  // them apart is the margin and the free-space violations.
+  std::array<double, 6> confidence_weights = {1.9308, 5.5730, -8.1810, -31.7570, 4.2175, 1.9148};
+  // An answer is confident when it is not ambiguous and its confidence is at least this, in
+  // [0, 1]: the lowest threshold at which the development logs' confident answers were all
+  // right (0.985: 178 of 178, 26 % of the answered queries; 0.97: 201 of 202; 0.9: 226 of 229).
+  double min_confidence = 0.985;
+  // RelocalizeVerified: an optional region prior. The candidates are then every node of its
+  // frame (max_candidates does not apply: the signature knows nothing of the prior, and the
+  // nodes near it may rank low), and a hypothesis is kept only when it is in that frame and its
+  // position within 3 sigma of the prior's (squared Mahalanobis distance <= 9 under the sum of
+  // both covariances; the DP's hypotheses before verification with a further 0.5 m standard
+  // deviation, as the refinement moves them). The ambiguity flag and the confidence are then
+  // those of the hypotheses within the region.
+  std::optional<PoseHypothesis> prior;
 };
 
 absl::Status Validate(const VerifiedRelocalizationOptions& options);
+
+// The options the confidence was calibrated with, for scans of `sensor`: the engine's matcher,
+// similarity floor, per-scan noise terms and verification (EngineOptionsForSensor(sensor,
+// kMapping)), the defaults of this file otherwise.
+VerifiedRelocalizationOptions VerifiedRelocalizationOptionsForSensor(const SensorInfo& sensor);
 
 struct VerifiedRelocalizationHypothesis {
   // The pose in the node's frame: the node's pose composed with the refined T_node_scan (6.28)-
@@ -81,9 +111,16 @@ struct VerifiedRelocalizationResult {
   // Not one answer to trust: a distinct runner-up close to the best, or a weak best (see
   // VerifiedRelocalizationOptions).
   bool ambiguous = false;
-  // In [0, 1]: 0 without an answer or when ambiguous; else the scaled margin of the best over
-  // the best distinct runner-up (VerifiedRelocalizationOptions::confidence_full_margin).
+  // In [0, 1]: 0 without an answer; else the estimated probability that the best hypothesis is
+  // right (VerifiedRelocalizationOptions::confidence_weights), also when ambiguous.
   double confidence = 0.0;
+  // An answer to trust: not ambiguous and confidence >= VerifiedRelocalizationOptions::
+  // min_confidence.
+  bool confident = false;
+  // The best hypothesis's verified score s_1 and the best distinct runner-up's s_2 (0 without
+  // one): the evidence the ambiguity flag and the confidence come from.
+  double best_score = 0.0;
+  double runner_up_score = 0.0;
   // Hypotheses verified (RelocalizeVerified: as VerifyMatch returned them, those whose
   // refinements converged together merged).
   int verified = 0;
@@ -94,8 +131,10 @@ struct VerifiedRelocalizationResult {
 };
 
 // Verifies the hypotheses of `dp` (a Relocalize result for `scan` against `map`), each refined
-// from its pose, and ranks the accepted ones (see the file comment). Hypotheses of
-// nodes without points, or a scan without points, cannot be verified and are dropped. `options`
+// from its pose, and ranks the accepted ones (see the file comment). A node's points are its
+// scan's, or made from its raw scan when the scan has none (a map loaded from the store keeps
+// the raw samples only). Hypotheses of nodes without either, or a scan without points, cannot
+// be verified and are dropped. `options`
 // must be valid (a CHECK).
 VerifiedRelocalizationResult VerifyRelocalization(const SegmentScan& scan, const GraphMap& map,
                                                   const RelocalizationResult& dp,
@@ -112,6 +151,19 @@ VerifiedRelocalizationResult VerifyRelocalization(const SegmentScan& scan, const
 // without points or an empty map gives no hypothesis. `options` must be valid (a CHECK).
 VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const GraphMap& map,
                                                 const VerifiedRelocalizationOptions& options);
+
+// Asked before the search, before each candidate's DP and before each candidate's
+// verification (from the worker threads, so it must be thread-safe); a non-OK status stops the
+// search within one candidate's work and is returned. A client's deadline or cancellation.
+using RelocalizationCheck = std::function<absl::Status()>;
+
+// The same search, stopped when `check` (may be empty) fails; with
+// relocalization.matcher.num_threads > 1 that many threads share the candidates out (the result
+// is the same for every count: each candidate is matched and verified on its own and the
+// results are merged in candidate order).
+absl::StatusOr<VerifiedRelocalizationResult> RelocalizeVerified(
+    const SegmentScan& scan, const GraphMap& map, const VerifiedRelocalizationOptions& options,
+    const RelocalizationCheck& check);
 
 }  // namespace panoloc::core
 

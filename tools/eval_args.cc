@@ -144,7 +144,7 @@ absl::StatusOr<MapCommand> ParseMapCommand(const std::vector<std::string>& args)
 
 absl::StatusOr<RelocalizeCommand> ParseRelocalizeCommand(const std::vector<std::string>& args) {
   absl::StatusOr<CommandLine> line =
-      ScanCommandLine(args, {"json", "no_verify"}, {"max_scans", "stride"});
+      ScanCommandLine(args, {"json", "no_verify"}, {"max_scans", "stride", "rows_out"});
   if (!line.ok()) return line.status();
   RelocalizeCommand command;
   command.log = line->log;
@@ -153,6 +153,8 @@ absl::StatusOr<RelocalizeCommand> ParseRelocalizeCommand(const std::vector<std::
       command.json = f.value == "true";
     } else if (f.name == "no_verify") {
       command.options.verify = f.value != "true";
+    } else if (f.name == "rows_out") {
+      command.rows_out = f.value;
     } else if (f.name == "stride") {
       int k = 0;
       if (!absl::SimpleAtoi(f.value, &k) || k < 1) {
@@ -191,12 +193,14 @@ std::string EvalUsage() {
          "optimiser error.\n"
          "\n"
          "usage: panoloc-eval relocalize LOG [--max_scans N] [--stride K] [--json] [--no_verify]\n"
+         "                    [--rows_out FILE]\n"
          "Maps the even keyframes of the log by MAPPING (no odometry), relocalizes every K-th odd\n"
          "keyframe (default 3) with no prior against that map, by the DP alone and verified at\n"
          "point level, and scores the answers against the log's poses: recall@1 at 10 cm / 3 deg\n"
          "and 5 cm / 2 deg, recall@k, the share of confident (not ambiguous) answers and how many\n"
-         "of those are right, time per query. --no_verify: the DP alone. Exit status 0, 2 for\n"
-         "bad arguments or input, 1 for an engine error.\n";
+         "of those are right, time per query. --no_verify: the DP alone. --rows_out: a\n"
+         "tab-separated table of the verified queries (evidence, confidence, error). Exit status\n"
+         "0, 2 for bad arguments or input, 1 for an engine error.\n";
 }
 
 }  // namespace panoloc::tools

@@ -43,12 +43,13 @@ struct RelocalizeCommand {
   std::string log;  // the CARMEN log to read
   RelocalizeOptions options;
   bool json = false;  // one JSON object instead of the readable summary
+  std::string rows_out;  // when set, the verified rows go to this file (FormatVerifiedRows)
 };
 
 // Parses the arguments after "relocalize": exactly one LOG and the flags --max_scans N (N >= 0),
-// --stride K (K >= 1), --json and --no_verify, in any order, with the conventions of
-// ParsePairsCommand. InvalidArgument naming the flag for an unknown flag, a missing or bad value,
-// and for a missing or second LOG.
+// --stride K (K >= 1), --json, --no_verify and --rows_out FILE, in any order, with the
+// conventions of ParsePairsCommand. InvalidArgument naming the flag for an unknown flag, a
+// missing or bad value, and for a missing or second LOG.
 absl::StatusOr<RelocalizeCommand> ParseRelocalizeCommand(const std::vector<std::string>& args);
 
 // The usage text of panoloc-eval, ending in '\n'.

@@ -4,6 +4,7 @@
 // the offline loop-closure pass (tools/eval_map.h); `panoloc-eval relocalize` scores global
 // relocalization against a map of the even keyframes (tools/eval_relocalize.h).
 #include <cstdio>
+#include <fstream>
 #include <optional>
 #include <string>
 #include <vector>
@@ -110,6 +111,14 @@ int RunRelocalize(const std::vector<std::string>& args) {
   absl::StatusOr<panoloc::tools::RelocalizeReport> report =
       panoloc::tools::EvaluateRelocalization(*log, command->options);
   if (!report.ok()) return EvaluationFailed(report.status());
+  if (!command->rows_out.empty()) {
+    std::ofstream rows(command->rows_out);
+    rows << panoloc::tools::FormatVerifiedRows(*report);
+    if (!rows) {
+      std::fprintf(stderr, "panoloc-eval: cannot write %s\n", command->rows_out.c_str());
+      return 2;
+    }
+  }
   if (command->json) {
     std::printf("%s\n", panoloc::tools::FormatRelocalizeReportJson(*report, command->log).c_str());
   } else {

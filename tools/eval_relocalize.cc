@@ -76,15 +76,6 @@ core::RelocalizationOptions RelocalizationOptionsForSensor(const core::SensorInf
   return options;
 }
 
-core::VerifiedRelocalizationOptions VerifiedRelocalizationOptionsForSensor(
-    const core::SensorInfo& sensor) {
-  core::VerifiedRelocalizationOptions options;
-  options.relocalization = RelocalizationOptionsForSensor(sensor);
-  options.verification =
-      core::EngineOptionsForSensor(sensor, core::EngineMode::kMapping).verification;
-  return options;
-}
-
 QueryRow ScoreQuery(const std::vector<ScoredHypothesis>& hypotheses, const core::GraphMap& map,
                     const std::map<core::NodeId, core::Pose2>& node_reference,
                     const core::Pose2& query_reference) {
@@ -130,7 +121,7 @@ RelocalizationScore Summarize(const std::vector<QueryRow>& rows) {
     if (r.right_rank == 0) ++s.right_at_1;
     if (r.right_tight) ++s.right_at_1_tight;
     if (r.right_rank >= 0) ++s.right_at_k;
-    if (!r.ambiguous) {
+    if (r.confident) {
       ++s.confident;
       if (r.right_rank == 0) ++s.confident_right;
     }
@@ -141,7 +132,7 @@ RelocalizationScore Summarize(const std::vector<QueryRow>& rows) {
 }
 
 std::vector<ConfidenceBin> CalibrationBins(const std::vector<QueryRow>& rows) {
-  constexpr double kEdges[] = {0.0, 0.25, 0.5, 0.75, 0.9, 1.0};
+  constexpr double kEdges[] = {0.0, 0.5, 0.8, 0.9, 0.95, 0.985, 1.0};
   constexpr int kBins = static_cast<int>(std::size(kEdges)) - 1;
   std::vector<ConfidenceBin> bins(kBins);
   for (int b = 0; b < kBins; ++b) {
@@ -195,7 +186,7 @@ absl::StatusOr<RelocalizeReport> EvaluateRelocalization(const hw::CarmenLog& log
 
   const core::RelocalizationOptions dp_options = RelocalizationOptionsForSensor(sensor);
   const core::VerifiedRelocalizationOptions verified_options =
-      VerifiedRelocalizationOptionsForSensor(sensor);
+      core::VerifiedRelocalizationOptionsForSensor(sensor);
   report.hypotheses_per_query = dp_options.max_hypotheses;
   for (size_t k = 1; k < keyframes.size(); k += 2 * static_cast<size_t>(options.stride)) {
     absl::StatusOr<core::SegmentScan> segments =
@@ -214,6 +205,7 @@ absl::StatusOr<RelocalizeReport> EvaluateRelocalization(const hw::CarmenLog& log
       QueryRow row = ScoreQuery(scored, map, node_reference, truth);
       row.keyframe = static_cast<int>(k);
       row.ambiguous = r.ambiguous;
+      row.confident = !r.ambiguous;
       row.time_s = time_s;
       report.dp_rows.push_back(row);
     }
@@ -230,7 +222,15 @@ absl::StatusOr<RelocalizeReport> EvaluateRelocalization(const hw::CarmenLog& log
       row.keyframe = static_cast<int>(k);
       row.ambiguous = r.ambiguous;
       row.confidence = r.confidence;
+      row.confident = r.confident;
       row.time_s = time_s;
+      row.best_score = r.best_score;
+      row.runner_up_score = r.runner_up_score;
+      row.segments = segments->size();
+      if (!r.hypotheses.empty()) {
+        row.inlier_fraction = r.hypotheses.front().evidence.InlierFraction();
+        row.violation_fraction = r.hypotheses.front().evidence.ViolationFraction();
+      }
       report.verified_rows.push_back(row);
     }
   }
@@ -254,7 +254,7 @@ std::string FormatRelocalizeReport(const RelocalizeReport& report, std::string_v
     out += ScoreRow("verified", report.verified);
     out += "  verified confidence:";
     for (const ConfidenceBin& b : CalibrationBins(report.verified_rows)) {
-      absl::StrAppendFormat(&out, " [%.2f,%.2f%s %d/%d", b.lower, b.upper,
+      absl::StrAppendFormat(&out, " [%g,%g%s %d/%d", b.lower, b.upper,
                             b.upper >= 1.0 ? "]" : ")", b.right, b.queries);
     }
     out += " right\n";
@@ -274,6 +274,22 @@ std::string FormatRelocalizeReportJson(const RelocalizeReport& report, std::stri
     out += ScoreJson(report.verified, "verified");
   }
   out += "}";
+  return out;
+}
+
+std::string FormatVerifiedRows(const RelocalizeReport& report) {
+  std::string out =
+      "keyframe\tsegments\thypotheses\tright_rank\tambiguous\tconfident\tconfidence\tbest_score\t"
+      "runner_up_score\tinlier_fraction\tviolation_fraction\terror_m\terror_deg\ttime_ms\n";
+  for (const QueryRow& r : report.verified_rows) {
+    absl::StrAppendFormat(&out, "%d\t%d\t%d\t%d\t%d\t%d\t%.4f\t", r.keyframe, r.segments,
+                          r.hypotheses, r.right_rank, r.ambiguous ? 1 : 0, r.confident ? 1 : 0,
+                          r.confidence);
+    absl::StrAppendFormat(&out, "%.2f\t%.2f\t%.4f\t%.4f\t%.4f\t%.3f\t%.2f\n", r.best_score,
+                          r.runner_up_score, r.inlier_fraction, r.violation_fraction,
+                          r.error.translation_m, r.error.rotation_rad * 180.0 / 3.141592653589793,
+                          1e3 * r.time_s);
+  }
   return out;
 }
 

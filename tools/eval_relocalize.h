@@ -42,9 +42,8 @@ absl::Status Validate(const RelocalizeOptions& options);
 // The relocalization options for a sensor: the defaults with the matcher, the similarity floor
 // and the per-scan noise terms of the engine (core::EngineOptionsForSensor(sensor, kMapping)).
 core::RelocalizationOptions RelocalizationOptionsForSensor(const core::SensorInfo& sensor);
-// ... and with the engine's point-level verification options on top.
-core::VerifiedRelocalizationOptions VerifiedRelocalizationOptionsForSensor(
-    const core::SensorInfo& sensor);
+// (core::VerifiedRelocalizationOptionsForSensor: the same with the engine's point-level
+// verification options on top.)
 
 // One hypothesis of a query, as far as scoring needs it.
 struct ScoredHypothesis {
@@ -57,12 +56,21 @@ struct QueryRow {
   int keyframe = 0;         // index of the query keyframe in the log
   int hypotheses = 0;       // returned (0: no answer)
   bool ambiguous = false;   // the result's flag
+  // An answer to trust: the verified result's `confident`; for the DP's, not ambiguous.
+  bool confident = false;
   double confidence = 0.0;  // the verified result's (0 for the DP's)
   // Rank (0-based) of the first hypothesis within kLooseTolerance, -1 if none.
   int right_rank = -1;
   bool right_tight = false;  // the first hypothesis within kTightTolerance
   PairError error;           // of the first hypothesis (zero without an answer)
   double time_s = 0.0;       // wall clock of the query, informational
+  // The verified result's evidence (zero for the DP's): the best hypothesis's verified score,
+  // the best distinct runner-up's, and the best's inlier and violation fractions.
+  double best_score = 0.0;
+  double runner_up_score = 0.0;
+  double inlier_fraction = 0.0;
+  double violation_fraction = 0.0;
+  int segments = 0;  // of the query scan
 };
 
 // Scores the hypotheses of one query (best first) against the reference: hypothesis h is right
@@ -80,7 +88,7 @@ struct RelocalizationScore {
   int right_at_1 = 0;          // the first hypothesis within 10 cm / 3 degrees
   int right_at_1_tight = 0;    // ... within 5 cm / 2 degrees
   int right_at_k = 0;          // any returned hypothesis within 10 cm / 3 degrees
-  int confident = 0;           // answered and not flagged ambiguous
+  int confident = 0;           // answered and flagged confident (QueryRow::confident)
   int confident_right = 0;     // of those, the first hypothesis right (10 cm / 3 degrees)
   double median_time_s = 0.0;  // per query, wall clock, informational
   double p90_time_s = 0.0;
@@ -129,6 +137,10 @@ absl::StatusOr<RelocalizeReport> EvaluateRelocalization(const hw::CarmenLog& log
 std::string FormatRelocalizeReport(const RelocalizeReport& report, std::string_view log_name);
 // One JSON object on one line (no trailing newline) with flat keys; `log_name` is its "log".
 std::string FormatRelocalizeReportJson(const RelocalizeReport& report, std::string_view log_name);
+// The verified rows as a tab-separated table with a header line (each line ending in '\n'):
+// keyframe, segments, hypotheses, right_rank, ambiguous, confident, confidence, best_score,
+// runner_up_score, inlier_fraction, violation_fraction, error_m, error_deg, time_ms.
+std::string FormatVerifiedRows(const RelocalizeReport& report);
 
 }  // namespace panoloc::tools
 

@@ -6,10 +6,14 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <cmath>
 #include <string>
 #include <vector>
 
 #include "core/engine.h"
+#include "core/segment_extractor.h"
+#include "hw/carmen_log.h"
 #include "tests/core/relocalization_testing.h"
 
 namespace panoloc::core {
@@ -62,7 +66,10 @@ TEST(VerifiedRelocalizationTest, ValidateRejectsBadOptions) {
   o.min_confident_score = -1.0;
   EXPECT_FALSE(Validate(o).ok());
   o = {};
-  o.confidence_full_margin = 1.5;
+  o.min_confidence = 1.5;
+  EXPECT_FALSE(Validate(o).ok());
+  o = {};
+  o.confidence_weights[2] = std::nan("");
   EXPECT_FALSE(Validate(o).ok());
   o = {};
   o.verification.min_inlier_fraction = 2.0;
@@ -111,9 +118,13 @@ TEST(VerifiedRelocalizationTest, DropsAContradictedHypothesisAndRanksTheRightOne
   EXPECT_LT(error.translation().norm(), 0.02) << error.DebugString();
   EXPECT_LT(std::abs(error.phi()), 0.5 * kDeg);
   EXPECT_GT(best.evidence.InlierFraction(), 0.9);
-  // Alone and strong: not ambiguous, full confidence.
+  // Alone and strong: not ambiguous, confident.
   EXPECT_FALSE(r.ambiguous);
-  EXPECT_DOUBLE_EQ(r.confidence, 1.0);
+  EXPECT_GE(r.confidence, 0.985);
+  EXPECT_LE(r.confidence, 1.0);
+  EXPECT_TRUE(r.confident);
+  EXPECT_EQ(r.runner_up_score, 0.0);
+  EXPECT_DOUBLE_EQ(r.best_score, best.evidence.score);
 }
 
 // Two DP hypotheses that refine to the same place are one answer, not an ambiguity; a best whose
@@ -138,7 +149,7 @@ TEST(VerifiedRelocalizationTest, SamePlaceIsOneAnswerAndAWeakBestIsNotConfident)
   r = VerifyRelocalization(node->scan, c.map, dp, options);
   ASSERT_EQ(r.hypotheses.size(), 1u);
   EXPECT_TRUE(r.ambiguous);
-  EXPECT_EQ(r.confidence, 0.0);
+  EXPECT_FALSE(r.confident);
 }
 
 // RelocalizeVerified with a node's own scan finds that place first, in the node's frame.
@@ -188,7 +199,129 @@ TEST(VerifiedRelocalizationTest, EqualScoresInTwoFramesAreAmbiguous) {
   ASSERT_EQ(r.hypotheses.size(), 2u);
   EXPECT_NE(r.hypotheses[0].hypothesis.frame, r.hypotheses[1].hypothesis.frame);
   EXPECT_TRUE(r.ambiguous);
-  EXPECT_EQ(r.confidence, 0.0);
+  EXPECT_FALSE(r.confident);
+  EXPECT_DOUBLE_EQ(r.runner_up_score, r.best_score);
+  // Equal scores: a margin of 0, so at most a middling confidence.
+  EXPECT_LT(r.confidence, 0.985);
+}
+
+// The search is stopped by its check (a client's deadline) within one candidate's work, and
+// says why; a check that always passes changes nothing.
+TEST(VerifiedRelocalizationTest, ACheckThatFailsStopsTheSearch) {
+  const testing::RelocalizationCase& c = IntelExcerpt();
+  const Node* node = SomeNode(c.map);
+  ASSERT_NE(node, nullptr);
+  VerifiedRelocalizationOptions options = OptionsFor(SickMappingOptions());
+  for (int threads : {1, 2}) {
+    options.relocalization.matcher.num_threads = threads;
+    std::atomic<int> calls{0};
+    const int allowed = 5;
+    absl::StatusOr<VerifiedRelocalizationResult> stopped =
+        RelocalizeVerified(node->scan, c.map, options, [&]() -> absl::Status {
+          if (++calls > allowed) return absl::DeadlineExceededError("past the deadline");
+          return absl::OkStatus();
+        });
+    EXPECT_EQ(stopped.status().code(), absl::StatusCode::kDeadlineExceeded) << threads;
+    // Each worker asks once more at most after the first failure.
+    EXPECT_LE(calls.load(), allowed + 1 + threads) << threads;
+    absl::StatusOr<VerifiedRelocalizationResult> full =
+        RelocalizeVerified(node->scan, c.map, options, [] { return absl::OkStatus(); });
+    ASSERT_TRUE(full.ok()) << full.status();
+    EXPECT_FALSE(full->hypotheses.empty());
+  }
+  // Cancelled before it starts: nothing is matched.
+  EXPECT_EQ(
+      RelocalizeVerified(node->scan, c.map, options, [] { return absl::CancelledError("gone"); })
+          .status()
+          .code(),
+      absl::StatusCode::kCancelled);
+}
+
+// Threads share the candidates out without changing the answer.
+TEST(VerifiedRelocalizationTest, TheAnswerDoesNotDependOnTheThreads) {
+  const testing::RelocalizationCase& c = IntelExcerpt();
+  VerifiedRelocalizationOptions one = OptionsFor(SickMappingOptions());
+  VerifiedRelocalizationOptions two = one;
+  two.relocalization.matcher.num_threads = 2;
+  for (size_t k = 0; k < c.queries.size(); k += 5) {
+    const VerifiedRelocalizationResult a = RelocalizeVerified(c.queries[k], c.map, one);
+    const VerifiedRelocalizationResult b = RelocalizeVerified(c.queries[k], c.map, two);
+    ASSERT_EQ(a.hypotheses.size(), b.hypotheses.size()) << k;
+    for (size_t i = 0; i < a.hypotheses.size(); ++i) {
+      EXPECT_EQ(a.hypotheses[i].hypothesis.node, b.hypotheses[i].hypothesis.node);
+      EXPECT_EQ(a.hypotheses[i].evidence.score, b.hypotheses[i].evidence.score);
+      EXPECT_EQ(a.hypotheses[i].hypothesis.pose.x(), b.hypotheses[i].hypothesis.pose.x());
+    }
+    EXPECT_EQ(a.confidence, b.confidence);
+    EXPECT_EQ(a.ambiguous, b.ambiguous);
+    EXPECT_EQ(a.verified, b.verified);
+  }
+}
+
+// A region prior keeps the hypotheses near it: at the node's own pose the node is found; in a
+// frame the map does not have, nothing is.
+TEST(VerifiedRelocalizationTest, ARegionPriorKeepsOnlyTheHypothesesNearIt) {
+  const testing::RelocalizationCase& c = IntelExcerpt();
+  const Node* node = SomeNode(c.map);
+  ASSERT_NE(node, nullptr);
+  VerifiedRelocalizationOptions options = OptionsFor(SickMappingOptions());
+  PoseHypothesis prior;
+  prior.frame = node->frame;
+  prior.pose = node->pose;
+  prior.covariance = Eigen::Vector3d(0.25, 0.25, 0.1).asDiagonal();
+  options.prior = prior;
+  VerifiedRelocalizationResult r = RelocalizeVerified(node->scan, c.map, options);
+  ASSERT_FALSE(r.hypotheses.empty());
+  for (const VerifiedRelocalizationHypothesis& h : r.hypotheses) {
+    EXPECT_EQ(h.hypothesis.frame, node->frame);
+    EXPECT_LT((h.hypothesis.pose.translation() - node->pose.translation()).norm(), 1.6);
+  }
+  EXPECT_LT((r.hypotheses.front().hypothesis.pose.translation() - node->pose.translation()).norm(),
+            0.05);
+  options.prior->frame = 1000;
+  r = RelocalizeVerified(node->scan, c.map, options);
+  EXPECT_TRUE(r.hypotheses.empty());
+  EXPECT_EQ(r.nodes_matched, 0);
+}
+
+// A stored map keeps the raw samples of its nodes, not their points: they are made from the raw
+// scans, with the same answer as from the points.
+TEST(VerifiedRelocalizationTest, NodesWithRawScansOnlyAreVerifiedFromThem) {
+  absl::StatusOr<hw::CarmenLog> log =
+      hw::ReadCarmenLog(std::string(PANOLOC_SOURCE_DIR) + "/tests/data/intel-excerpt.log.gz");
+  ASSERT_TRUE(log.ok()) << log.status();
+  const std::vector<const hw::LaserRecord*> lasers = log->RecordsOf<hw::LaserRecord>();
+  ASSERT_GE(lasers.size(), 3u);
+  GraphMap with_points, raw_only;
+  for (int k : {0, 2}) {
+    absl::StatusOr<SegmentScan> segments = ExtractSegments(lasers[k]->scan);
+    ASSERT_TRUE(segments.ok()) << segments.status();
+    Node node;
+    node.scan = *segments;
+    ASSERT_TRUE(with_points.AddInitialNode(node).ok());
+    node.scan.points = ScanPoints();
+    node.raw_scan = lasers[k]->scan;
+    ASSERT_TRUE(raw_only.AddInitialNode(node).ok());
+  }
+  absl::StatusOr<SegmentScan> query = ExtractSegments(lasers[1]->scan);
+  ASSERT_TRUE(query.ok()) << query.status();
+  const VerifiedRelocalizationOptions options = OptionsFor(SickMappingOptions());
+  const VerifiedRelocalizationResult a = RelocalizeVerified(*query, with_points, options);
+  const VerifiedRelocalizationResult b = RelocalizeVerified(*query, raw_only, options);
+  ASSERT_FALSE(a.hypotheses.empty());
+  ASSERT_EQ(a.hypotheses.size(), b.hypotheses.size());
+  for (size_t i = 0; i < a.hypotheses.size(); ++i) {
+    EXPECT_EQ(a.hypotheses[i].hypothesis.node, b.hypotheses[i].hypothesis.node);
+    EXPECT_EQ(a.hypotheses[i].evidence.score, b.hypotheses[i].evidence.score);
+  }
+  EXPECT_EQ(a.confidence, b.confidence);
+  // Without points or raw scans nothing can be verified: no answer.
+  GraphMap segments_only;
+  Node bare;
+  bare.scan = *query;
+  bare.scan.points = ScanPoints();
+  ASSERT_TRUE(segments_only.AddInitialNode(bare).ok());
+  EXPECT_TRUE(RelocalizeVerified(*query, segments_only, options).hypotheses.empty());
 }
 
 }  // namespace

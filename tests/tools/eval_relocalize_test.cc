@@ -3,6 +3,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 #include <string>
 #include <vector>
@@ -34,6 +35,10 @@ TEST(ParseRelocalizeCommandTest, DefaultsAndFlags) {
   EXPECT_EQ(command->options.max_scans, 40);
   EXPECT_FALSE(command->options.verify);
   EXPECT_TRUE(command->json);
+  EXPECT_TRUE(command->rows_out.empty());
+  command = ParseRelocalizeCommand({"c", "--rows_out", "rows.tsv"});
+  ASSERT_TRUE(command.ok()) << command.status();
+  EXPECT_EQ(command->rows_out, "rows.tsv");
 }
 
 TEST(ParseRelocalizeCommandTest, ErrorsNameTheFlag) {
@@ -112,6 +117,7 @@ TEST(SummarizeTest, CountsRecallConfidenceAndPrecision) {
   std::vector<QueryRow> rows(5);
   rows[0].hypotheses = 1, rows[0].right_rank = 0, rows[0].right_tight = true;  // confident, right
   rows[1].hypotheses = 2, rows[1].right_rank = 1;                              // confident, wrong
+  rows[0].confident = rows[1].confident = true;
   rows[2].hypotheses = 2, rows[2].right_rank = 0, rows[2].ambiguous = true;
   rows[3].hypotheses = 1, rows[3].right_rank = -1, rows[3].ambiguous = true;
   rows[4].hypotheses = 0;  // no answer
@@ -135,7 +141,7 @@ TEST(SummarizeTest, CountsRecallConfidenceAndPrecision) {
 TEST(CalibrationBinsTest, BinsAnsweredQueriesByConfidence) {
   std::vector<QueryRow> rows(4);
   rows[0].hypotheses = 1, rows[0].confidence = 1.0, rows[0].right_rank = 0;
-  rows[1].hypotheses = 1, rows[1].confidence = 0.95, rows[1].right_rank = -1;
+  rows[1].hypotheses = 1, rows[1].confidence = 0.99, rows[1].right_rank = -1;
   rows[2].hypotheses = 1, rows[2].confidence = 0.1, rows[2].right_rank = 0;
   rows[3].hypotheses = 0, rows[3].confidence = 0.0;  // no answer: not binned
   const std::vector<ConfidenceBin> bins = CalibrationBins(rows);
@@ -161,7 +167,8 @@ TEST(EvaluateRelocalizationTest, RejectsBadOptionsAndEmptyLogs) {
 struct ExcerptCase {
   const char* file;
   // Lower bounds, a few queries below what was measured with stride 1 (intel 76.7 % / 100 % of
-  // 15 confident, ACES 43.3 % / 83.3 % of 6, Freiburg 079 100 % / 100 % of 30).
+  // 8 confident, ACES 43.3 % / 100 % of 3, Freiburg 079 100 % / 100 % of 30; before the
+  // calibrated confidence, confident meant not ambiguous: 15, 6 (83.3 % right) and 30).
   double min_verified_recall_at_1_pct;
   double min_verified_confident_precision_pct;
 };
@@ -198,11 +205,16 @@ TEST_P(RelocalizeExcerptTest, VerifiedAnswersAreRightAgainstTheReference) {
   EXPECT_THAT(json, HasSubstr("\"dp_confident_precision_pct\": "));
   EXPECT_EQ(json.front(), '{');
   EXPECT_EQ(json.back(), '}');
+  // One table row per verified query, with the header.
+  const std::string rows = FormatVerifiedRows(*report);
+  EXPECT_EQ(std::count(rows.begin(), rows.end(), '\n'),
+            static_cast<long>(report->verified_rows.size()) + 1);
+  EXPECT_THAT(rows, HasSubstr("confident\tconfidence\tbest_score"));
 }
 
 INSTANTIATE_TEST_SUITE_P(Excerpts, RelocalizeExcerptTest,
                          testing::Values(ExcerptCase{"intel-excerpt.log.gz", 70.0, 99.0},
-                                         ExcerptCase{"aces-excerpt.log.gz", 36.0, 75.0},
+                                         ExcerptCase{"aces-excerpt.log.gz", 36.0, 99.0},
                                          ExcerptCase{"freiburg-079-excerpt.log.gz", 95.0, 99.0}));
 
 TEST(EvaluateRelocalizationTest, NoVerifyScoresTheDpOnly) {
