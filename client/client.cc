@@ -209,15 +209,22 @@ absl::StatusOr<ExportedMap> Client::ExportMap(const std::string& name) {
   ExportedMap out;
   v1::MapChunk chunk;
   bool first = true;
+  uint64_t total_bytes = 0;
   while (reader->Read(&chunk)) {
     if (first) {
       out.format_version = chunk.format_version();
       out.map_name = chunk.map_name();
+      total_bytes = chunk.total_bytes();
       first = false;
     }
     out.data += chunk.data();
   }
   if (grpc::Status status = reader->Finish(); !status.ok()) return FromGrpcStatus(status);
+  if (first) return absl::DataLossError("export: the server sent no chunk");
+  if (out.data.size() != total_bytes) {
+    return absl::DataLossError(absl::StrCat("export: the server announced ", total_bytes,
+                                            " bytes, sent ", out.data.size()));
+  }
   return out;
 }
 

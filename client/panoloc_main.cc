@@ -31,6 +31,7 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/strings/escaping.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
@@ -295,12 +296,36 @@ void ScanToProto(const panoloc::core::Scan& scan, v1::Scan* out) {
   }
 }
 
+// Why a log that parsed has no scan to relocalize: what its lines were instead.
+std::string NoLaserReason(const std::string& path, const panoloc::hw::CarmenReadStats& stats) {
+  if (stats.lines == stats.empty_lines) return absl::StrCat(path, ": the log is empty");
+  std::vector<std::string> kinds;
+  for (const auto& [type, n] : stats.records_by_type) kinds.push_back(absl::StrCat(n, " ", type));
+  if (stats.unknown_type_lines > 0) {
+    std::vector<std::string> names;
+    for (const auto& [type, n] : stats.unknown_types) {
+      if (names.size() == 3) break;
+      names.push_back(absl::StrCat("'", absl::CHexEscape(type.substr(0, 16)), "'"));
+    }
+    const char* more = names.size() < stats.unknown_types.size() ? ", ..." : "";
+    kinds.push_back(absl::StrCat(stats.unknown_type_lines, " of unknown types (",
+                                 absl::StrJoin(names, ", "), more, ")"));
+  }
+  if (stats.comment_lines > 0) kinds.push_back(absl::StrCat(stats.comment_lines, " comments"));
+  return absl::StrCat(path, ": no laser lines (FLASER, RLASER, ROBOTLASER1/2, RAWLASER1-4) among ",
+                      stats.lines, " lines: ", absl::StrJoin(kinds, ", "),
+                      "; is it a CARMEN log?");
+}
+
 int Relocalize(Client& client) {
   const std::string map = absl::GetFlag(FLAGS_map);
   const std::string log_path = absl::GetFlag(FLAGS_log);
   if (map.empty() || log_path.empty()) return Usage("relocalize needs --map and --log");
   absl::StatusOr<panoloc::hw::CarmenLog> log = panoloc::hw::ReadCarmenLog(log_path);
   if (!log.ok()) return Fail(log.status());
+  if (log->RecordsOf<panoloc::hw::LaserRecord>().empty()) {
+    return Fail(absl::InvalidArgumentError(NoLaserReason(log_path, log->stats)));
+  }
   std::ofstream jsonl;
   if (const std::string p = absl::GetFlag(FLAGS_jsonl); !p.empty()) {
     jsonl.open(p);
@@ -470,10 +495,22 @@ int Map(Client& client, const std::vector<std::string>& args) {
     if (sub == "export") {
       absl::StatusOr<panoloc::client::ExportedMap> m = client.ExportMap(name);
       if (!m.ok()) return Fail(m.status());
-      std::ofstream out(file, std::ios::binary);
-      // File: "PLMAP <version>\n" then the blob.
-      out << "PLMAP " << m->format_version << "\n" << m->data;
-      if (!out) return Fail(absl::UnavailableError("cannot write " + file));
+      // File: "PLMAP <version>\n" then the blob (which ends with the archive's trailer), written
+      // beside FILE and renamed over it, so that FILE is never a partial archive.
+      const std::string partial = file + ".partial";
+      {
+        std::ofstream out(partial, std::ios::binary | std::ios::trunc);
+        out << "PLMAP " << m->format_version << "\n" << m->data;
+        out.flush();
+        if (!out) {
+          std::remove(partial.c_str());
+          return Fail(absl::UnavailableError("cannot write " + partial));
+        }
+      }
+      if (std::rename(partial.c_str(), file.c_str()) != 0) {
+        std::remove(partial.c_str());
+        return Fail(absl::UnavailableError("cannot rename " + partial + " to " + file));
+      }
       std::printf("exported %s: %zu bytes, format %u\n", name.c_str(), m->data.size(),
                   m->format_version);
       return 0;

@@ -8,6 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "storage/scan_codec.h"
 
 namespace panoloc::server {
 namespace {
@@ -561,6 +562,100 @@ void ToProto(const core::GraphMap& map, v1::MapArchive* out) {
   }
   for (core::NodeId id : map.NodeIds()) ToProto(*map.FindNode(id), true, out->add_nodes());
   for (const core::Edge& e : map.Edges()) ToProto(e, out->add_edges());
+}
+
+namespace {
+
+constexpr char kTrailerMagic[] = "PLMAPEND";
+constexpr size_t kTrailerMagicBytes = 8;
+// The trailer without its own checksum.
+constexpr size_t kTrailerCoveredBytes = kMapArchiveTrailerBytes - 4;
+
+uint32_t Crc32Of(std::string_view bytes) {
+  return storage::Crc32({reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()});
+}
+
+void PutLittleEndian(uint64_t value, int bytes, std::string* out) {
+  for (int i = 0; i < bytes; ++i) out->push_back(static_cast<char>((value >> (8 * i)) & 0xFFu));
+}
+
+uint64_t GetLittleEndian(std::string_view bytes, size_t offset, int n) {
+  uint64_t value = 0;
+  for (int i = 0; i < n; ++i) {
+    value |= static_cast<uint64_t>(static_cast<uint8_t>(bytes[offset + i])) << (8 * i);
+  }
+  return value;
+}
+
+absl::Status Lost(const std::string& what) {
+  return absl::DataLossError(absl::StrCat("map archive: ", what));
+}
+
+}  // namespace
+
+absl::StatusOr<std::string> EncodeMapArchive(const v1::MapArchive& archive) {
+  std::string blob;
+  if (!archive.SerializeToString(&blob)) {
+    return absl::InvalidArgumentError("map archive: cannot be serialized");
+  }
+  const size_t archive_bytes = blob.size();
+  const uint32_t archive_crc = Crc32Of(blob);
+  std::string trailer(kTrailerMagic, kTrailerMagicBytes);
+  PutLittleEndian(kMapArchiveVersion, 4, &trailer);
+  PutLittleEndian(archive_crc, 4, &trailer);
+  PutLittleEndian(archive_bytes, 8, &trailer);
+  PutLittleEndian(static_cast<uint64_t>(archive.frames_size()), 8, &trailer);
+  PutLittleEndian(static_cast<uint64_t>(archive.nodes_size()), 8, &trailer);
+  PutLittleEndian(static_cast<uint64_t>(archive.edges_size()), 8, &trailer);
+  PutLittleEndian(Crc32Of(trailer), 4, &trailer);
+  blob += trailer;
+  return blob;
+}
+
+absl::StatusOr<v1::MapArchive> DecodeMapArchive(std::string_view blob) {
+  if (blob.size() < kMapArchiveTrailerBytes) {
+    return Lost(absl::StrCat(blob.size(), " bytes, shorter than its ", kMapArchiveTrailerBytes,
+                             "-byte trailer (cut, empty, or not a version ", kMapArchiveVersion,
+                             " archive)"));
+  }
+  const std::string_view trailer = blob.substr(blob.size() - kMapArchiveTrailerBytes);
+  const std::string_view body = blob.substr(0, blob.size() - kMapArchiveTrailerBytes);
+  if (trailer.substr(0, kTrailerMagicBytes) != std::string_view(kTrailerMagic, kTrailerMagicBytes)) {
+    return Lost(absl::StrCat("no trailer at the end (cut, extended, or not a version ",
+                             kMapArchiveVersion, " archive)"));
+  }
+  if (Crc32Of(trailer.substr(0, kTrailerCoveredBytes)) !=
+      GetLittleEndian(trailer, kTrailerCoveredBytes, 4)) {
+    return Lost("trailer checksum mismatch");
+  }
+  const uint64_t version = GetLittleEndian(trailer, 8, 4);
+  const uint64_t archive_crc = GetLittleEndian(trailer, 12, 4);
+  const uint64_t archive_bytes = GetLittleEndian(trailer, 16, 8);
+  const uint64_t frames = GetLittleEndian(trailer, 24, 8);
+  const uint64_t nodes = GetLittleEndian(trailer, 32, 8);
+  const uint64_t edges = GetLittleEndian(trailer, 40, 8);
+  if (version != kMapArchiveVersion) {
+    return Lost(absl::StrCat("the trailer says format version ", version, ", the header ",
+                             kMapArchiveVersion));
+  }
+  if (archive_bytes != body.size()) {
+    return Lost(absl::StrCat("the trailer counts ", archive_bytes, " bytes of map, found ",
+                             body.size(), " (cut or extended)"));
+  }
+  if (Crc32Of(body) != archive_crc) return Lost("checksum mismatch (the map bytes were changed)");
+  v1::MapArchive archive;
+  if (!archive.ParseFromArray(body.data(), static_cast<int>(body.size()))) {
+    return Lost("the map bytes do not parse although their checksum matches");
+  }
+  const uint64_t got[] = {static_cast<uint64_t>(archive.frames_size()),
+                          static_cast<uint64_t>(archive.nodes_size()),
+                          static_cast<uint64_t>(archive.edges_size())};
+  if (got[0] != frames || got[1] != nodes || got[2] != edges) {
+    return Lost(absl::StrCat("the trailer counts ", frames, " frames, ", nodes, " nodes and ",
+                             edges, " edges, the map has ", got[0], ", ", got[1], " and ",
+                             got[2]));
+  }
+  return archive;
 }
 
 absl::StatusOr<core::GraphMap> MapFromProto(const v1::MapArchive& archive) {

@@ -2,6 +2,7 @@
 #define PANOLOC_SERVER_CONVERSIONS_H_
 
 #include <string>
+#include <string_view>
 
 #include <grpcpp/support/status.h>
 
@@ -89,9 +90,22 @@ void ToProto(const core::Edge& edge, panoloc::v1::Edge* out);
 absl::StatusOr<core::Edge> EdgeFromProto(const panoloc::v1::Edge& edge, const std::string& field);
 void ToProto(const core::Route& route, panoloc::v1::Route* out);
 
-// Format version 1 of ExportMap / ImportMap.
-inline constexpr uint32_t kMapArchiveVersion = 1;
+// Format version 2 of ExportMap / ImportMap: the blob (MapChunk.data concatenated) is the
+// serialized MapArchive followed by a trailer of kMapArchiveTrailerBytes, little-endian:
+//   "PLMAPEND" (8 bytes), u32 format version (2), u32 CRC-32 of the archive bytes,
+//   u64 archive bytes, u64 frames, u64 nodes, u64 edges, u32 CRC-32 of the 48 trailer bytes before.
+// Version 1 (the bare MapArchive) had no checksum: a flipped byte or a cut at a message boundary
+// still parsed as a map, so it is refused (kMapArchiveVersionUnverified).
+inline constexpr uint32_t kMapArchiveVersion = 2;
+inline constexpr uint32_t kMapArchiveVersionUnverified = 1;
+inline constexpr size_t kMapArchiveTrailerBytes = 52;
 void ToProto(const core::GraphMap& map, panoloc::v1::MapArchive* out);
+// The archive, serialized, with its trailer. InvalidArgument if it cannot be serialized.
+absl::StatusOr<std::string> EncodeMapArchive(const panoloc::v1::MapArchive& archive);
+// The archive of a blob that verifies: DataLoss naming what does not (shorter than the trailer,
+// no trailer, a checksum, the byte count or a count that does not match, unparseable), for
+// anything cut, extended or changed.
+absl::StatusOr<panoloc::v1::MapArchive> DecodeMapArchive(std::string_view blob);
 // InvalidArgument naming the offending element for anything that does not form a valid map.
 absl::StatusOr<core::GraphMap> MapFromProto(const panoloc::v1::MapArchive& archive);
 

@@ -176,8 +176,8 @@ class ImportReader final : public grpc::ServerReadReactor<v1::MapChunk> {
       return;
     }
     if (data_.size() != total_bytes_) {
-      Finish(ToGrpcStatus(Invalid("total_bytes", absl::StrCat("announced ", total_bytes_,
-                                                              " bytes, received ", data_.size()))));
+      Finish(ToGrpcStatus(absl::DataLossError(absl::StrCat(
+          "total_bytes: announced ", total_bytes_, " bytes, received ", data_.size()))));
       return;
     }
     const bool scheduled = executor_->Schedule([this] { Finish(ToGrpcStatus(Store())); });
@@ -188,6 +188,13 @@ class ImportReader final : public grpc::ServerReadReactor<v1::MapChunk> {
  private:
   absl::Status Take() {
     if (!have_header_) {
+      if (chunk_.format_version() == kMapArchiveVersionUnverified) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "format_version: ", kMapArchiveVersionUnverified,
+            " is refused: version-1 archives carry no checksum, so a damaged one cannot be told "
+            "from a good one; this server reads version ",
+            kMapArchiveVersion, " (export the map again from a database that holds it)"));
+      }
       if (chunk_.format_version() != kMapArchiveVersion) {
         return absl::FailedPreconditionError(
             absl::StrCat("format_version: ", chunk_.format_version(),
@@ -211,9 +218,9 @@ class ImportReader final : public grpc::ServerReadReactor<v1::MapChunk> {
     return absl::OkStatus();
   }
   absl::Status Store() {
-    v1::MapArchive archive;
-    if (!archive.ParseFromString(data_)) return Invalid("data", "not a version 1 map archive");
-    absl::StatusOr<core::GraphMap> map = MapFromProto(archive);
+    absl::StatusOr<v1::MapArchive> archive = DecodeMapArchive(data_);
+    if (!archive.ok()) return archive.status();
+    absl::StatusOr<core::GraphMap> map = MapFromProto(*archive);
     if (!map.ok()) return map.status();
     absl::StatusOr<storage::MapInfo> info = backend_->ImportMap(name_, *map);
     if (!info.ok()) return info.status();
@@ -554,12 +561,12 @@ grpc::ServerWriteReactor<v1::MapChunk>* MapService::ExportMap(grpc::CallbackServ
     }
     v1::MapArchive archive;
     ToProto(*map, &archive);
-    std::string blob;
-    if (!archive.SerializeToString(&blob)) {
-      writer->Begin(absl::InternalError("cannot serialize the map"), name);
+    absl::StatusOr<std::string> blob = EncodeMapArchive(archive);
+    if (!blob.ok()) {
+      writer->Begin(absl::InternalError(blob.status().message()), name);
       return;
     }
-    writer->Begin(std::move(blob), name);
+    writer->Begin(std::move(*blob), name);
   };
   if (!executor_->Schedule(work)) {
     writer->Begin(absl::UnavailableError("server shutting down"), name);

@@ -112,6 +112,7 @@ panoloc_add_test(server_test
     server/core_backend_test.cc
     server/end_to_end_test.cc
     server/fan_out_test.cc
+    server/map_archive_test.cc
     server/request_bounds_end_to_end_test.cc
     server/security_test.cc
     server/services_test.cc
@@ -122,10 +123,12 @@ panoloc_add_test(server_test
 # real loopback server.
 panoloc_add_test(client_test
   SOURCES
+    client/map_archive_end_to_end_test.cc
     client/map_render_end_to_end_test.cc
     client/map_svg_test.cc
     client/output_test.cc
     client/poses_tum_end_to_end_test.cc
+    client/relocalize_log_end_to_end_test.cc
   LIBS panoloc::client panoloc::server
 )
 target_compile_definitions(client_test PRIVATE PANOLOC_CLI="$<TARGET_FILE:panoloc>")

@@ -265,8 +265,8 @@ TEST(EndToEndTest, CreatesListsExportsAndImportsMaps) {
   absl::StatusOr<v1::MapInfo> copy = client.ImportMap("copy", *exported);
   ASSERT_TRUE(copy.ok()) << copy.status();
   client::ExportedMap unknown = *exported;
-  unknown.format_version = 2;
-  EXPECT_EQ(client.ImportMap("v2", unknown).status().code(),
+  unknown.format_version = kMapArchiveVersion + 1;
+  EXPECT_EQ(client.ImportMap("v3", unknown).status().code(),
             absl::StatusCode::kFailedPrecondition);
 
   ASSERT_TRUE(client.DeleteMap("second").ok());

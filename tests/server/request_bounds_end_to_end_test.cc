@@ -68,7 +68,9 @@ client::ExportedMap Exported(const v1::MapArchive& archive, const std::string& n
   client::ExportedMap out;
   out.format_version = kMapArchiveVersion;
   out.map_name = name;
-  out.data = archive.SerializeAsString();
+  absl::StatusOr<std::string> blob = EncodeMapArchive(archive);
+  EXPECT_TRUE(blob.ok()) << blob.status();
+  out.data = blob.ok() ? *blob : "";
   return out;
 }
 

@@ -296,8 +296,7 @@ TEST_F(ServicesTest, ExportImportRoundTripAndUnknownVersionIsRefused) {
 
   client::ExportedMap garbage = *exported;
   garbage.data = "definitely not a map";
-  EXPECT_EQ(client().ImportMap("garbage", garbage).status().code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(client().ImportMap("garbage", garbage).status().code(), absl::StatusCode::kDataLoss);
   EXPECT_EQ(client().GetMap("garbage").status().code(), absl::StatusCode::kNotFound);
   EXPECT_EQ(client().ExportMap("nope").status().code(), absl::StatusCode::kNotFound);
 }

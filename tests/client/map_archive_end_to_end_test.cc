@@ -1,0 +1,166 @@
+// `panoloc map export` / `map import` end to end (issue 18, item 7f): a map built by the real
+// CoreBackend from the simulated laboratory into a SQLite file, exported by the CLI; the file
+// with a byte flipped, cut at a message boundary or cut to its header line imports nothing and
+// the CLI exits non-zero with DATA_LOSS.
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "server/conversions.h"
+#include "server/core_backend.h"
+#include "server/setup.h"
+#include "tests/server/test_server.h"
+
+namespace panoloc::client {
+namespace {
+
+namespace v1 = panoloc::v1;
+using ::testing::HasSubstr;
+
+constexpr int kPosesToMap = 6;
+
+std::string TempPath(const std::string& suffix) {
+  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  const std::string path = ::testing::TempDir() + "/panoloc_archive_" + info->name() + suffix;
+  for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
+  return path;
+}
+
+// Runs the panoloc CLI with `args`, its stderr into `err`; its exit status (-1 when it did not
+// exit normally).
+int RunCli(const std::string& args, const std::string& err) {
+  const int status = std::system(absl::StrCat(PANOLOC_CLI, " ", args, " 2>", err).c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+std::string ReadAll(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+void WriteAll(const std::string& path, const std::string& bytes) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out << bytes;
+}
+
+TEST(MapArchiveEndToEndTest, DamagedExportFilesImportNothing) {
+  server::ScannerSpecOptions scanner_options;
+  scanner_options.real_time = false;
+  absl::StatusOr<std::unique_ptr<hw::Scanner>> scanner =
+      server::MakeScanner("sim:lab_c_drive", scanner_options);
+  ASSERT_TRUE(scanner.ok()) << scanner.status();
+  server::CoreBackendOptions options;
+  options.db_path = TempPath(".db");
+  options.engine.mode = core::EngineMode::kMapping;
+  options.map_name = "lab";
+  absl::StatusOr<std::unique_ptr<server::CoreBackend>> backend =
+      server::CoreBackend::Create(options, std::move(*scanner));
+  ASSERT_TRUE(backend.ok()) << backend.status();
+  server::TestServer server(backend->get());
+  ASSERT_NE(server.client, nullptr);
+  int received = 0;
+  std::thread collector([&] {
+    EXPECT_TRUE(server.client
+                    ->StreamPoses(absl::Seconds(60), 64,
+                                  [&](const v1::PoseUpdate&) { return ++received < kPosesToMap; })
+                    .ok());
+  });
+  for (int i = 0; i < 500 && (*backend)->poses().num_subscribers() < 1; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_TRUE((*backend)->Start().ok());
+  collector.join();
+  (*backend)->Stop();
+  absl::StatusOr<v1::MapInfo> lab = server.client->GetMap("lab");
+  ASSERT_TRUE(lab.ok()) << lab.status();
+  ASSERT_GE(lab->num_nodes(), 2);
+
+  const std::string at = absl::StrCat(" --server 127.0.0.1:", server.server->port());
+  const std::string file = TempPath(".plmap");
+  const std::string err = TempPath(".err");
+  ASSERT_EQ(RunCli(absl::StrCat("map export lab ", file, at), err), 0) << ReadAll(err);
+  const std::string exported = ReadAll(file);
+  const std::string header = absl::StrCat("PLMAP ", server::kMapArchiveVersion, "\n");
+  ASSERT_EQ(exported.substr(0, header.size()), header);
+  ASSERT_GT(exported.size(), header.size() + server::kMapArchiveTrailerBytes);
+  ASSERT_EQ(RunCli(absl::StrCat("map import copy ", file, at), err), 0) << ReadAll(err);
+  absl::StatusOr<v1::MapInfo> copy = server.client->GetMap("copy");
+  ASSERT_TRUE(copy.ok()) << copy.status();
+  EXPECT_EQ(copy->num_nodes(), lab->num_nodes());
+  EXPECT_EQ(copy->num_edges(), lab->num_edges());
+
+  const std::string damaged = TempPath(".damaged");
+  auto refused = [&](const std::string& bytes, const std::string& what) {
+    WriteAll(damaged, bytes);
+    const int code = RunCli(absl::StrCat("map import damaged ", damaged, at), err);
+    EXPECT_NE(code, 0) << what << " imported";
+    return ReadAll(err);
+  };
+  // The header line alone (the hostile test's empty map with exit status 0).
+  EXPECT_THAT(refused(header, "the header alone"), HasSubstr("DATA_LOSS"));
+  // Cuts at the boundaries of the archive's top-level messages (frames, nodes, edges).
+  const std::string body = exported.substr(header.size());
+  v1::MapArchive archive;
+  ASSERT_TRUE(archive.ParseFromString(body.substr(0, body.size() - server::kMapArchiveTrailerBytes)));
+  std::vector<size_t> ends;
+  v1::MapArchive head;
+  for (int i = 0; i < archive.frames_size(); ++i) {
+    *head.add_frames() = archive.frames(i);
+    ends.push_back(head.ByteSizeLong());
+  }
+  for (int i = 0; i < archive.nodes_size(); ++i) {
+    *head.add_nodes() = archive.nodes(i);
+    ends.push_back(head.ByteSizeLong());
+  }
+  for (int i = 0; i < archive.edges_size(); ++i) {
+    *head.add_edges() = archive.edges(i);
+    ends.push_back(head.ByteSizeLong());
+  }
+  ASSERT_EQ(ends.back(), body.size() - server::kMapArchiveTrailerBytes);
+  for (size_t cut : ends) {
+    ASSERT_EQ(body.substr(0, cut), head.SerializeAsString().substr(0, cut));
+    EXPECT_THAT(refused(header + body.substr(0, cut), absl::StrCat("a cut at ", cut)),
+                HasSubstr("DATA_LOSS"));
+  }
+  // 120 single-byte flips spread over the file, as the hostile test made, and every byte of the
+  // trailer.
+  std::vector<size_t> positions;
+  for (int k = 0; k < 120; ++k) positions.push_back(header.size() + k * (body.size() / 120));
+  for (size_t i = exported.size() - server::kMapArchiveTrailerBytes; i < exported.size(); ++i) {
+    positions.push_back(i);
+  }
+  for (size_t i : positions) {
+    std::string flipped = exported;
+    flipped[i] = static_cast<char>(static_cast<uint8_t>(flipped[i]) ^ 0x01u);
+    EXPECT_THAT(refused(flipped, absl::StrCat("a flip of byte ", i)), HasSubstr("DATA_LOSS"));
+  }
+  // A damaged header line is refused too (by the CLI, or as an unknown format version).
+  for (size_t i = 0; i < header.size(); ++i) {
+    std::string flipped = exported;
+    flipped[i] = static_cast<char>(static_cast<uint8_t>(flipped[i]) ^ 0x01u);
+    refused(flipped, absl::StrCat("a flip of header byte ", i));
+  }
+
+  absl::StatusOr<std::vector<v1::MapInfo>> maps = server.client->ListMaps();
+  ASSERT_TRUE(maps.ok()) << maps.status();
+  EXPECT_EQ(maps->size(), 2u);  // lab and copy
+  EXPECT_EQ(server.client->GetMap("damaged").status().code(), absl::StatusCode::kNotFound);
+  server.server->Shutdown();
+}
+
+}  // namespace
+}  // namespace panoloc::client
