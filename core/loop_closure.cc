@@ -98,6 +98,11 @@ absl::Status Validate(const LoopClosureOptions& o) {
       !std::isfinite(o.min_sigma_rad)) {
     return absl::InvalidArgumentError("min_sigma_m and min_sigma_rad must be > 0 and finite");
   }
+  if (!(o.remeasure_max_change_m > 0.0) || !(o.remeasure_max_change_rad > 0.0) ||
+      !std::isfinite(o.remeasure_max_change_m) || !std::isfinite(o.remeasure_max_change_rad)) {
+    return absl::InvalidArgumentError(
+        "remeasure_max_change_m and remeasure_max_change_rad must be > 0 and finite");
+  }
   if (o.max_rounds < 1) return absl::InvalidArgumentError("max_rounds must be >= 1");
   if (o.proximity_passes < 0) return absl::InvalidArgumentError("proximity_passes must be >= 0");
   return absl::OkStatus();
@@ -421,6 +426,28 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
     if (!check.ok()) return check.status();
     return check->verdict != CycleVerdict::kInconsistent;
   };
+
+  // --- 1b. The sequential constraints measured again at point level ---
+  if (options.remeasure_sequential) {
+    for (PoseGraphEdge& edge : graph.edges) {
+      const int ia = table.index.at(edge.from);
+      const int ib = table.index.at(edge.to);
+      // The links between frames are measurements of their own, not local poses.
+      if (table.node(map, ia)->frame != table.node(map, ib)->frame) continue;
+      if (table.node(map, ia)->scan.points.empty() || table.node(map, ib)->scan.points.empty()) {
+        continue;
+      }
+      const std::optional<Measurement> m = match(ia, ib, false, edge.T_from_to);
+      if (!m.has_value() ||
+          (m->T_from_to.translation() - edge.T_from_to.translation()).norm() >
+              options.remeasure_max_change_m ||
+          RotationDistance(m->T_from_to, edge.T_from_to) > options.remeasure_max_change_rad) {
+        continue;
+      }
+      edge.T_from_to = m->T_from_to;
+      ++stats.sequential_remeasured;
+    }
+  }
 
   std::vector<Measurement> within_matches;
   std::vector<Measurement> across_matches;

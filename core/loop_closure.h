@@ -30,6 +30,17 @@ namespace panoloc::core {
 //     pose X_a^-1 X_b of its local poses, with a covariance recovered from the node covariances
 //     by inverting the concatenation (6.28)-(6.30) (SequentialCovariance). A frame whose nodes
 //     the edges leave in pieces is joined the same way between consecutive nodes (by id).
+//     Each such constraint between two nodes with scan points is measured again: the pair is
+//     matched by the DP and verified at point level (VerifyMatch, refined by the point-level
+//     ICP) with the local relative pose as one more seed, and the verified relative pose
+//     replaces the local one when it is accepted, unambiguous, COMPLETE and within
+//     `remeasure_max_change_m` / `_rad` of it (`remeasure_sequential`). MAPPING places a node
+//     by the relative localization of (6.12)-(6.18) on its segments, whose rotation is the
+//     weaker part on a 180-degree scan; the point-level refinement of the same pair is the
+//     finer estimate (Intel, raw odometry: all-pairs mean 62.9 -> 44.4 cm, rotation 2.09 ->
+//     1.28 degrees), not on the simulated panoramic scans of chapter 7. The covariance stays
+//     the recovered one: the verified match's own covariance is far more confident than the
+//     pair's real error (with it, Intel: 87.6 cm).
 //  2. Loop candidates: within a frame, node pairs within `loop_radius_m` of each other that are
 //     not already within `min_hops` sequential constraints; across frames, the
 //     `cross_frame_candidates` nodes of other frames with the best place signature
@@ -97,6 +108,16 @@ struct LoopClosureOptions {
   // 1 turns this rule off).
   double single_match_inlier_fraction = 1.5;
 
+  // Step 1's second measurement of the sequential constraints (see the class comment), and the
+  // largest change from the local relative pose it may make, metres (> 0) and radians (> 0):
+  // a verified match further away is another hypothesis, not a finer estimate of this one.
+  // Off by default: on the simulated panoramic scans of chapter 7 the relative localization is
+  // the finer estimate (C drive, all pairs: max 10.2 cm with, 9.9 cm without); the presets turn
+  // it on for scanners of less than a full turn (LoopClosureOptionsForSensor).
+  bool remeasure_sequential = false;
+  double remeasure_max_change_m = 0.3;
+  double remeasure_max_change_rad = 0.1;
+
   // Floor of the standard deviations of every constraint (sequential and loop), metres (> 0)
   // and radians (> 0): errors common to a whole scan (its angle offsets, range drift) that the
   // segment statistics do not see, and a guard against singular information.
@@ -148,6 +169,7 @@ struct LoopClosureStats {
   int nodes_without_points = 0;  // never candidates
   int sequential_constraints = 0;
   int frame_gap_constraints = 0;  // of those, joining the pieces of a frame (by id)
+  int sequential_remeasured = 0;  // of those, measured again by a verified match (step 1)
   int frame_links = 0;  // edges between frames with a measured displacement (constraints too)
   // Candidates matched (within frames / across frames), and of them:
   int candidates_within = 0;

@@ -18,6 +18,10 @@ LoopClosureOptions LoopClosureOptionsForSensor(const SensorInfo& sensor) {
   // Intel and ACES where 2.37 is expected, so that at 11.34 true loops were turned away (Intel
   // with raw odometry: all-pairs mean 92 cm at 11.34, 63 cm at 30; ACES 252 / 243 cm).
   options.cycle_check.max_chi2 = 30.0;
+  // On a scan of less than a full turn the sequential constraints are measured again at point
+  // level (LoopClosureOptions::remeasure_sequential; Intel with raw odometry: all-pairs mean
+  // 62.9 -> 44.4 cm, rotation 2.09 -> 1.28 degrees).
+  options.remeasure_sequential = !sensor.IsPanoramic();
   return options;
 }
 

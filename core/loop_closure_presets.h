@@ -11,8 +11,9 @@ namespace panoloc::core {
 // The loop-closure options that every caller of CloseLoops over a MAPPING map uses for a sensor
 // (panoloc-eval map and the server's OptimizeMap), so that an evaluated figure is what the
 // service does: LoopClosureOptions' defaults with the engine's matcher and verification for
-// that sensor in kMapping (core::EngineOptionsForSensor) and the cycle check at chi2 30 (see
-// the .cc for why).
+// that sensor in kMapping (core::EngineOptionsForSensor), the cycle check at chi2 30 and, on
+// a scanner of less than a full turn, the sequential constraints measured again at point level
+// (see the .cc for why).
 LoopClosureOptions LoopClosureOptionsForSensor(const SensorInfo& sensor);
 
 // A copy of `map` (same frames, ids, poses and edges) in which every node whose scan has no

@@ -246,10 +246,11 @@ std::string FormatMapReport(const MapReport& report, std::string_view log_name) 
                           "%d within frames, %d across\n",
                           report.wrong_loops_within, report.wrong_loops_across);
     absl::StrAppendFormat(&out,
-                          "  pose graph: %d sequential constraints (%d joining frame pieces), "
+                          "  pose graph: %d sequential constraints (%d joining frame pieces, %d "
+                          "measured again at point level), "
                           "%d measured links between frames, %d optimisation rounds\n",
-                          s.sequential_constraints, s.frame_gap_constraints, s.frame_links,
-                          s.rounds);
+                          s.sequential_constraints, s.frame_gap_constraints,
+                          s.sequential_remeasured, s.frame_links, s.rounds);
   }
   out += "  all node pairs      pairs   mean cm   p95 cm  mean deg  p95 deg\n";
   const auto rows = [&out](const char* what, const BandErrors& errors) {
@@ -281,13 +282,15 @@ std::string FormatMapReportJson(const MapReport& report, std::string_view log_na
       report.options.loops ? "true" : "false", report.scans, report.nodes, report.frames_before,
       report.components_after, report.largest_frame_nodes, report.largest_component_nodes);
   absl::StrAppendFormat(&out,
-                        "\"sequential_constraints\": %d, \"frame_links\": %d, "
+                        "\"sequential_constraints\": %d, \"sequential_remeasured\": %d, "
+                        "\"frame_links\": %d, "
                         "\"candidates_within\": %d, "
                         "\"candidates_across\": %d, \"candidates_tried\": %d, \"verified\": %d, "
                         "\"rejected_cycle_check\": %d, \"rejected_support\": %d, "
                         "\"accepted\": %d, \"switched_off\": %d, \"wrong_loops_within\": %d, "
                         "\"wrong_loops_across\": %d, ",
-                        s.sequential_constraints, s.frame_links, s.candidates_within,
+                        s.sequential_constraints, s.sequential_remeasured, s.frame_links,
+                        s.candidates_within,
                         s.candidates_across, s.candidates_within + s.candidates_across, s.matched,
                         s.rejected_by_cycle_check, s.rejected_by_support, s.accepted,
                         s.switched_off, report.wrong_loops_within, report.wrong_loops_across);

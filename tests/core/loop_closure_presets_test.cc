@@ -31,6 +31,8 @@ TEST(LoopClosurePresetsTest, TakesTheMappingEnginesMatcherAndVerificationAndChi2
     EXPECT_EQ(options.loop_radius_m, defaults.loop_radius_m);
     EXPECT_EQ(options.cross_frame_candidates, defaults.cross_frame_candidates);
     EXPECT_EQ(options.min_cross_frame_support, defaults.min_cross_frame_support);
+    // Measured again at point level on the SICK's half turn, not on the panoramic scanner.
+    EXPECT_EQ(options.remeasure_sequential, !sensor.IsPanoramic());
     EXPECT_TRUE(Validate(options).ok());
   }
 }

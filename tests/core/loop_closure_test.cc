@@ -175,6 +175,9 @@ TEST(LoopClosureTest, RejectsBadInputWithAClearStatus) {
   LoopClosureOptions bad = options;
   bad.loop_radius_m = -1.0;
   EXPECT_EQ(CloseLoops(without_points, bad).status().code(), absl::StatusCode::kInvalidArgument);
+  bad = options;
+  bad.remeasure_max_change_rad = std::nan("");
+  EXPECT_EQ(CloseLoops(without_points, bad).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 TEST(LoopClosureTest, RejectsExternalCandidatesWithUnknownNodesOrSingularCovariance) {
@@ -329,6 +332,67 @@ TEST(LoopClosureTest, RejectsAWrongLoopByTheCycleCheckOrTheSwitch) {
   EXPECT_LT(e.max_m, 0.15);
 }
 
+// The C drive's map with one node's local pose moved by `delta` (in its own frame), as a
+// relative localization that went a little wrong leaves it.
+GraphMap WithNodeMoved(const GraphMap& map, NodeId moved, const Pose2& delta) {
+  GraphMap out;
+  bool first = true;
+  for (NodeId id : map.NodeIds()) {
+    Node node = *map.FindNode(id);
+    if (id == moved) node.pose = node.pose * delta;
+    if (first) {
+      EXPECT_TRUE(out.AddInitialNode(node).ok());
+      first = false;
+    } else {
+      EXPECT_TRUE(out.AddNode(node).ok());
+    }
+  }
+  for (const Edge& e : map.Edges()) EXPECT_TRUE(out.AddEdge(e).ok()) << e.DebugString();
+  return out;
+}
+
+// Step 1b: a node placed 8 cm and 2 degrees off makes every sequential constraint to it wrong
+// by as much; measured again at point level the node comes much closer to the truth.
+TEST(LoopClosureTest, RemeasuresTheSequentialConstraintsAtPointLevel) {
+  const MappedDrive drive = MapScenario("lab_c_drive");
+  ASSERT_EQ(drive.map.num_frames(), 1);
+  ASSERT_GE(drive.map.num_nodes(), 5);
+  const std::vector<NodeId> ids = drive.map.NodeIds();
+  const NodeId moved = ids[ids.size() / 2];
+  const GraphMap map = WithNodeMoved(drive.map, moved, Pose2(0.06, -0.05, 2.0 * kDegToRad));
+  // The worst error of the moved node against any other node, global poses against the truth.
+  const auto worst_of_moved = [&](const LoopClosureResult& result) {
+    double worst_m = 0.0, worst_rad = 0.0;
+    for (NodeId id : ids) {
+      if (id == moved) continue;
+      const Pose2 err = Pose2::Between(drive.truth.at(id), drive.truth.at(moved)).inverse() *
+                        Pose2::Between(result.global_poses.at(id), result.global_poses.at(moved));
+      worst_m = std::max(worst_m, err.translation().norm());
+      worst_rad = std::max(worst_rad, std::abs(NormalizeAngle(err.phi())));
+    }
+    return std::make_pair(worst_m, worst_rad);
+  };
+  LoopClosureOptions options = OptionsFor(drive.sensor);
+  options.remeasure_sequential = false;
+  absl::StatusOr<LoopClosureResult> kept = CloseLoops(map, options);
+  ASSERT_TRUE(kept.ok()) << kept.status();
+  EXPECT_EQ(kept->stats.sequential_remeasured, 0);
+  options.remeasure_sequential = true;
+  absl::StatusOr<LoopClosureResult> remeasured = CloseLoops(map, options);
+  ASSERT_TRUE(remeasured.ok()) << remeasured.status();
+  EXPECT_GE(remeasured->stats.sequential_remeasured, 2);
+  const auto [kept_m, kept_rad] = worst_of_moved(*kept);
+  const auto [remeasured_m, remeasured_rad] = worst_of_moved(*remeasured);
+  SCOPED_TRACE(testing::Message() << "worst error of the moved node: kept " << kept_m << " m, "
+                                  << kept_rad / kDegToRad << " deg; remeasured " << remeasured_m
+                                  << " m, " << remeasured_rad / kDegToRad << " deg");
+  // Measured: kept 15.2 cm / 3.41 deg, remeasured 7.7 cm / 1.39 deg (the constraints the
+  // verification leaves ambiguous or partial keep the moved pose).
+  EXPECT_GT(kept_rad, 1.0 * kDegToRad);
+  EXPECT_LT(remeasured_m, 0.6 * kept_m);
+  EXPECT_LT(remeasured_rad, 0.6 * kept_rad);
+}
+
 TEST(LoopClosureTest, DefaultsArePinned) {
   const LoopClosureOptions o;
   EXPECT_TRUE(Validate(o).ok());
@@ -342,6 +406,9 @@ TEST(LoopClosureTest, DefaultsArePinned) {
   EXPECT_DOUBLE_EQ(o.min_sigma_m, 0.01);
   EXPECT_EQ(o.max_rounds, 3);
   EXPECT_EQ(o.proximity_passes, 2);
+  EXPECT_FALSE(o.remeasure_sequential);
+  EXPECT_DOUBLE_EQ(o.remeasure_max_change_m, 0.3);
+  EXPECT_DOUBLE_EQ(o.remeasure_max_change_rad, 0.1);
 }
 
 }  // namespace
