@@ -1,10 +1,15 @@
 #include "server/auth.h"
 
-#include <fstream>
-#include <sstream>
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
 
@@ -12,6 +17,7 @@ namespace panoloc::server {
 namespace {
 
 constexpr size_t kMinTokenLength = 16;
+constexpr size_t kMaxTokenFileBytes = 1 << 20;
 
 // Compares in time independent of where the strings differ.
 bool ConstantTimeEquals(std::string_view a, std::string_view b) {
@@ -55,11 +61,60 @@ absl::StatusOr<Authorizer> Authorizer::Parse(std::string_view text) {
 }
 
 absl::StatusOr<Authorizer> Authorizer::ReadFile(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read token file ", path));
-  std::stringstream text;
-  text << in.rdbuf();
-  absl::StatusOr<Authorizer> out = Parse(text.str());
+  // Issue 18, item 7h: as ssh does with a private key, the secret must be the server's own. The
+  // checks are made on the opened file (fstat), so that it cannot be swapped between them.
+  struct stat link = {};
+  if (lstat(path.c_str(), &link) == 0 && S_ISLNK(link.st_mode)) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "token file ", path,
+        " is a symbolic link; give the file itself (whoever can change the link can let other "
+        "tokens in)"));
+  }
+  const int fd = open(path.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC);
+  if (fd < 0) {
+    const int error = errno;
+    if (error == ELOOP) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("token file ", path, " is a symbolic link; give the file itself"));
+    }
+    return absl::NotFoundError(
+        absl::StrCat("cannot read token file ", path, ": ", std::strerror(error)));
+  }
+  struct stat st = {};
+  std::string text;
+  absl::Status checked = absl::OkStatus();
+  if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    checked = absl::FailedPreconditionError(
+        absl::StrCat("token file ", path, " is not a regular file"));
+  } else if ((st.st_mode & 077) != 0) {
+    checked = absl::FailedPreconditionError(absl::StrFormat(
+        "token file %s: permissions %04o are too open (group or others may read or change the "
+        "tokens); chmod 600 %s",
+        path, st.st_mode & 07777, path));
+  } else if (st.st_uid != geteuid() && st.st_uid != 0) {
+    checked = absl::FailedPreconditionError(absl::StrCat(
+        "token file ", path, " belongs to uid ", st.st_uid, ", not to the server's user (uid ",
+        geteuid(), ") or root"));
+  } else {
+    char buffer[4096];
+    for (ssize_t n; (n = read(fd, buffer, sizeof(buffer))) != 0;) {
+      if (n < 0) {
+        if (errno == EINTR) continue;
+        checked = absl::UnavailableError(
+            absl::StrCat("cannot read token file ", path, ": ", std::strerror(errno)));
+        break;
+      }
+      text.append(buffer, static_cast<size_t>(n));
+      if (text.size() > kMaxTokenFileBytes) {
+        checked = absl::InvalidArgumentError(
+            absl::StrCat(path, ": more than ", kMaxTokenFileBytes, " bytes"));
+        break;
+      }
+    }
+  }
+  close(fd);
+  if (!checked.ok()) return checked;
+  absl::StatusOr<Authorizer> out = Parse(text);
   if (!out.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", out.status().message()));
   return out;
 }

@@ -25,6 +25,9 @@ class Authorizer {
  public:
   // InvalidArgument "line N: ..." for a malformed file.
   static absl::StatusOr<Authorizer> Parse(std::string_view text);
+  // As Parse; refuses (FailedPrecondition) a symbolic link, anything but a regular file, a file
+  // that group or others may read or write (mode & 077, as ssh refuses a private key), and one
+  // that belongs to neither the server's user nor root. NotFound when it cannot be opened.
   static absl::StatusOr<Authorizer> ReadFile(const std::string& path);
 
   // Unauthenticated without a known token, PermissionDenied for a write with a read-only token.

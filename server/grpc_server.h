@@ -37,10 +37,17 @@ struct GrpcServerOptions {
   std::string token_file;
 };
 
-// True for "localhost", 127.0.0.0/8 and ::1 (with or without brackets).
+// True when every address `host` stands for is loopback (127.0.0.0/8, ::1, ::ffff:127.0.0.0/104):
+// an IP literal (with or without brackets) as it is, a name as the resolver answers (all of its
+// addresses, e.g. "localhost" from /etc/hosts). False for a name that does not resolve.
 bool IsLoopbackHost(const std::string& host);
 // Splits host:port (IPv6 in brackets) and checks the policy above (TLS counts as allowing
-// remote). InvalidArgument naming "listen" otherwise.
+// remote): the address to bind, which without remote access is the first loopback address the
+// host resolved to ("127.0.0.1:50051" for "localhost:50051"), so that gRPC's own lookup cannot
+// answer differently; the address unchanged with remote access. InvalidArgument naming
+// "listen" otherwise.
+absl::StatusOr<std::string> ResolveListenAddress(const std::string& address,
+                                                 bool allow_insecure_remote);
 absl::Status ValidateListenAddress(const std::string& address, bool allow_insecure_remote);
 
 // The panoloc gRPC server: LocalizationService, MapService, ScannerService, BatchService, the standard

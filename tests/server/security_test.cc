@@ -1,6 +1,9 @@
 // Bearer-token roles and TLS over a real loopback channel, against the real backend without a
 // scanner.
 
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -22,9 +25,12 @@ namespace v1 = panoloc::v1;
 constexpr char kReadToken[] = "read-token-0123456789";
 constexpr char kWriteToken[] = "write-token-0123456789";
 
-std::string WriteTemp(const std::string& name, const std::string& text) {
+// Written for the owner only (a token file that others may read is refused).
+std::string WriteTemp(const std::string& name, const std::string& text, mode_t mode = 0600) {
   const std::string path = ::testing::TempDir() + "/panoloc_security_" + name;
+  std::remove(path.c_str());
   std::ofstream(path) << text;
+  EXPECT_EQ(chmod(path.c_str(), mode), 0);
   return path;
 }
 
@@ -65,6 +71,87 @@ TEST(AuthorizerTest, ParsesRolesAndRefusesMalformedFiles) {
   EXPECT_THAT(std::string(Authorizer::Parse(absl::StrCat(kReadToken, " admin")).status().message()),
               ::testing::HasSubstr("line 1"));
   EXPECT_EQ(Authorizer::Parse("").status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// Issue 18, item 7h: a token file that others could read, or a symbolic link in its place, was
+// accepted silently. Refused now, as ssh refuses such a private key.
+TEST(AuthorizerTest, RefusesTokenFilesOthersMayReadOrThatAreLinks) {
+  const std::string text = absl::StrCat(kReadToken, " read-only\n");
+  absl::StatusOr<Authorizer> own = Authorizer::ReadFile(WriteTemp("own.tokens", text, 0600));
+  ASSERT_TRUE(own.ok()) << own.status();
+  EXPECT_EQ(own->num_tokens(), 1);
+  EXPECT_TRUE(Authorizer::ReadFile(WriteTemp("own_ro.tokens", text, 0400)).ok());
+  for (const mode_t mode : {0644, 0640, 0604, 0620, 0602, 0660}) {
+    const std::string path = WriteTemp(absl::StrCat("open", mode, ".tokens"), text, mode);
+    const absl::Status status = Authorizer::ReadFile(path).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition) << mode;
+    EXPECT_THAT(std::string(status.message()), ::testing::HasSubstr("too open")) << status;
+    EXPECT_THAT(std::string(status.message()), ::testing::HasSubstr("chmod 600")) << status;
+  }
+  // A link to a good file is refused too: whoever can change the link chooses the tokens.
+  const std::string target = WriteTemp("target.tokens", text, 0600);
+  const std::string link = ::testing::TempDir() + "/panoloc_security_link.tokens";
+  std::remove(link.c_str());
+  ASSERT_EQ(symlink(target.c_str(), link.c_str()), 0);
+  const absl::Status linked = Authorizer::ReadFile(link).status();
+  EXPECT_EQ(linked.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(std::string(linked.message()), ::testing::HasSubstr("symbolic link"));
+  // A directory is not a token file; a missing file is NotFound.
+  EXPECT_EQ(Authorizer::ReadFile(::testing::TempDir()).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(Authorizer::ReadFile(::testing::TempDir() + "/panoloc_no_such.tokens").status().code(),
+            absl::StatusCode::kNotFound);
+  // The server does not start with such a file.
+  std::unique_ptr<CoreBackend> backend = MakeBackend("open_tokens");
+  ASSERT_NE(backend, nullptr);
+  GrpcServerOptions options;
+  options.listen_address = "127.0.0.1:0";
+  options.token_file = WriteTemp("server_open.tokens", text, 0644);
+  EXPECT_EQ(GrpcServer::Start(options, backend.get()).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+  options.token_file = link;
+  EXPECT_EQ(GrpcServer::Start(options, backend.get()).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+}
+
+// Issue 18, item 7h: "127.evil.example" passed the loopback check (a prefix test on the name).
+// The host's resolved addresses must all be loopback, and the server binds the address checked.
+TEST(ListenAddressTest, TheResolvedAddressesMustBeLoopback) {
+  EXPECT_FALSE(IsLoopbackHost("127.evil.example"));
+  EXPECT_FALSE(IsLoopbackHost("127.0.0.1.nip.invalid"));
+  EXPECT_FALSE(IsLoopbackHost("0.0.0.0"));
+  EXPECT_FALSE(IsLoopbackHost("[::]"));
+  EXPECT_FALSE(IsLoopbackHost("10.0.0.1"));
+  EXPECT_TRUE(IsLoopbackHost("127.0.0.1"));
+  EXPECT_TRUE(IsLoopbackHost("127.255.0.9"));
+  EXPECT_TRUE(IsLoopbackHost("[::1]"));
+  EXPECT_TRUE(IsLoopbackHost("::ffff:127.0.0.1"));
+  EXPECT_FALSE(IsLoopbackHost("::ffff:10.0.0.1"));
+  const absl::Status evil = ValidateListenAddress("127.evil.example:30012", false);
+  EXPECT_EQ(evil.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(evil.message()), ::testing::HasSubstr("127.evil.example"));
+  EXPECT_THAT(std::string(evil.message()), ::testing::HasSubstr("does not resolve"));
+  // With remote access allowed the name is left to gRPC as before.
+  absl::StatusOr<std::string> remote = ResolveListenAddress("127.evil.example:30012", true);
+  ASSERT_TRUE(remote.ok());
+  EXPECT_EQ(*remote, "127.evil.example:30012");
+  // A name is bound as the loopback address it resolved to; a literal as it is.
+  absl::StatusOr<std::string> local = ResolveListenAddress("localhost:0", false);
+  ASSERT_TRUE(local.ok()) << local.status();
+  EXPECT_TRUE(*local == "127.0.0.1:0" || *local == "[::1]:0") << *local;
+  EXPECT_EQ(*ResolveListenAddress("127.0.0.1:50051", false), "127.0.0.1:50051");
+  EXPECT_EQ(*ResolveListenAddress("[::1]:50051", false), "[::1]:50051");
+  std::unique_ptr<CoreBackend> backend = MakeBackend("listen");
+  ASSERT_NE(backend, nullptr);
+  GrpcServerOptions options;
+  options.listen_address = "127.evil.example:0";
+  EXPECT_EQ(GrpcServer::Start(options, backend.get()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  options.listen_address = "localhost:0";
+  absl::StatusOr<std::unique_ptr<GrpcServer>> started = GrpcServer::Start(options, backend.get());
+  ASSERT_TRUE(started.ok()) << started.status();
+  EXPECT_GT((*started)->port(), 0);
+  (*started)->Shutdown();
 }
 
 TEST(SecurityTest, CallsWithoutAKnownTokenAreUnauthenticated) {
