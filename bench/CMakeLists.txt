@@ -31,3 +31,11 @@ panoloc_set_warnings(batch_bench)
 add_executable(pose_graph_bench pose_graph_bench.cc ${PROJECT_SOURCE_DIR}/tests/core/pose_graph_testing.cc)
 target_link_libraries(pose_graph_bench PRIVATE panoloc::core benchmark::benchmark)
 panoloc_set_warnings(pose_graph_bench)
+
+# Verified Relocalize over a real loopback server against the map of the Intel log's even
+# keyframes, 1 and 2 matching threads (issue 16; about 30 s with the full log).
+add_executable(relocalize_bench relocalize_bench.cc)
+target_link_libraries(relocalize_bench PRIVATE panoloc::server panoloc::client panoloc::hw
+  benchmark::benchmark)
+target_compile_definitions(relocalize_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+panoloc_set_warnings(relocalize_bench)

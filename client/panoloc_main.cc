@@ -364,8 +364,18 @@ int Relocalize(Client& client) {
     }
     std::string line = panoloc::client::JsonLine(pose);
     line.pop_back();  // '}'
-    line += absl::StrFormat(",\"node_stamp\":%.6f,\"hypotheses\":%d}", node_stamp,
+    line += absl::StrFormat(",\"node_stamp\":%.6f,\"hypotheses\":%d", node_stamp,
                             r->hypotheses_size());
+    // The verdict: verified at point level, trusted (confident) and why not.
+    std::string reason;
+    for (char c : r->reason()) {
+      if (c == '"' || c == '\\') reason += '\\';
+      if (static_cast<unsigned char>(c) >= 0x20) reason += c;
+    }
+    line += absl::StrFormat(
+        ",\"verified\":%s,\"confident\":%s,\"confidence\":%.4f,\"reason\":\"%s\"}",
+        r->verified() ? "true" : "false", r->confident() ? "true" : "false", r->confidence(),
+        reason);
     if (jsonl.is_open()) jsonl << line << "\n";
     std::printf("%s\n", line.c_str());
   }

@@ -15,6 +15,7 @@
 #include "core/graph_map.h"
 #include "core/line_segment.h"
 #include "core/scan.h"
+#include "core/verified_relocalization.h"
 #include "hw/scanner.h"
 #include "server/fan_out.h"
 #include "storage/map_store.h"
@@ -67,9 +68,41 @@ struct RelocalizeQuery {
   // Exactly one of them.
   std::optional<core::Scan> scan;
   std::optional<core::SegmentScan> segments;
-  // Optional prior in `prior_frame`: hypotheses outside 3 sigma of it are dropped.
+  // Optional region prior: only the nodes of its frame are searched, hypotheses outside 3 sigma
+  // of it are dropped.
   std::optional<core::PoseHypothesis> prior;
   int max_hypotheses = 5;
+  // Asked while the search runs (thread-safe; may be empty): a non-OK status (the call's
+  // deadline passed, the client cancelled) stops it and is returned.
+  core::RelocalizationCheck check;
+};
+
+// Relocalize needs two segments at least: the segment matcher fixes a pose by two locks on
+// non-parallel segments (5.2).
+inline constexpr int kMinRelocalizationSegments = 2;
+
+// What Relocalize found.
+struct RelocalizeAnswer {
+  // The hypotheses best first, the ambiguity flag, the confidence and the counts of
+  // core::RelocalizeVerified. Unverified (segments without points, a map whose nodes have no
+  // points): the segment matcher's hypotheses with empty evidence, confidence 0, not confident.
+  core::VerifiedRelocalizationResult result;
+  bool verified = false;
+  int num_segments = 0;  // of the query scan
+  // Why the answer is not confident or there is none; empty for a confident answer.
+  std::string reason;
+};
+
+// What OptimizeMap did (core::CloseLoops over a stored map).
+struct OptimizeSummary {
+  storage::MapInfo map;  // after the global poses were stored
+  int nodes = 0;
+  int frames_before = 0;
+  int components_after = 0;
+  int largest_component_nodes = 0;
+  core::LoopClosureStats stats;
+  double time_s = 0.0;               // load, loop closure, store
+  double optimization_time_s = 0.0;  // the last pose-graph solve
 };
 
 struct ScannerState {
@@ -93,7 +126,9 @@ class Backend {
   virtual BackendStatus GetStatus() = 0;
   // Non-blocking.
   virtual FanOut<PoseRecord>& poses() = 0;
-  virtual absl::StatusOr<core::RelocalizationResult> Relocalize(const RelocalizeQuery& query) = 0;
+  // NotFound for an unknown map, FailedPrecondition for an empty one; a scan with fewer than
+  // kMinRelocalizationSegments segments is answered with no hypothesis and the reason.
+  virtual absl::StatusOr<RelocalizeAnswer> Relocalize(const RelocalizeQuery& query) = 0;
   // LOCALIZE_ONLY needs a stored map (NotFound otherwise); MAPPING with a name continues that
   // map (created when absent) and persists what the engine adds.
   virtual absl::Status SetMode(core::EngineMode mode, const std::string& map_name) = 0;

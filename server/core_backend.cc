@@ -7,6 +7,7 @@
 #include <Eigen/Eigenvalues>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 
 namespace panoloc::server {
 namespace {
@@ -322,7 +323,7 @@ absl::Status CoreBackend::SetMode(core::EngineMode mode, const std::string& map_
   return absl::OkStatus();
 }
 
-absl::StatusOr<core::RelocalizationResult> CoreBackend::Relocalize(const RelocalizeQuery& query) {
+absl::StatusOr<RelocalizeAnswer> CoreBackend::Relocalize(const RelocalizeQuery& query) {
   core::SegmentScan segments;
   if (query.segments.has_value()) {
     segments = *query.segments;
@@ -334,38 +335,115 @@ absl::StatusOr<core::RelocalizationResult> CoreBackend::Relocalize(const Relocal
   } else {
     return absl::InvalidArgumentError("input: a scan or segments is required");
   }
+  // LOCALIZE_ONLY never changes its stored map, so the engine's map is read from the store,
+  // with the raw scans the engine does not load (the nodes' points for verification), and
+  // without waiting for the engine.
+  std::string stored_name = query.map_name;
+  if (stored_name.empty()) {
+    const BackendStatus published = GetStatus();
+    if (published.mode == core::EngineMode::kLocalizeOnly) stored_name = published.map_name;
+  }
   core::GraphMap map;
-  if (query.map_name.empty()) {
+  if (stored_name.empty()) {
     absl::MutexLock lock(&engine_mu_);
     if (engine_.has_value()) map = engine_->engine.map();
   } else {
+    // The store's lock only: a relocalization in a stored map never waits for the engine.
     absl::MutexLock lock(&store_mu_);
-    absl::StatusOr<storage::MapId> id = store_->FindMap(query.map_name);
+    absl::StatusOr<storage::MapId> id = store_->FindMap(stored_name);
     if (!id.ok()) return id.status();
-    absl::StatusOr<core::GraphMap> loaded = store_->LoadMap(*id);
+    storage::LoadOptions load;
+    load.raw_scans = true;  // the nodes' points, for verification
+    absl::StatusOr<core::GraphMap> loaded = store_->LoadMap(*id, load);
     if (!loaded.ok()) return loaded.status();
     map = std::move(*loaded);
   }
   if (map.empty()) {
     return absl::FailedPreconditionError(
-        query.map_name.empty() ? "the engine's map has no nodes yet"
-                               : absl::StrCat("map '", query.map_name, "' has no nodes"));
+        stored_name.empty() ? "the engine's map has no nodes yet"
+                            : absl::StrCat("map '", stored_name, "' has no nodes"));
   }
-  core::RelocalizationOptions options = options_.relocalization;
-  options.max_hypotheses = std::max(1, query.max_hypotheses);
+  return RelocalizeIn(map, segments, query);
+}
+
+absl::StatusOr<RelocalizeAnswer> CoreBackend::RelocalizeIn(const core::GraphMap& map,
+                                                          const core::SegmentScan& segments,
+                                                          const RelocalizeQuery& query) const {
+  RelocalizeAnswer answer;
+  answer.num_segments = segments.size();
+  answer.result.map_nodes = map.num_nodes();
+  if (segments.size() < kMinRelocalizationSegments) {
+    answer.verified = !segments.points.empty();
+    answer.reason = absl::StrCat("too few line segments: the scan has ", segments.size(),
+                                 ", relocalization needs at least ", kMinRelocalizationSegments);
+    return answer;
+  }
+  // The stored nodes' points come from their raw scans (the scan blobs hold the segments only);
+  // core::RelocalizeVerified makes them for the nodes it verifies.
+  int nodes_with_points = 0;
+  for (core::NodeId id : map.NodeIds()) {
+    const core::Node& node = *map.FindNode(id);
+    if (!node.scan.points.empty() || (node.raw_scan.has_value() && !node.raw_scan->empty())) {
+      ++nodes_with_points;
+    }
+  }
+  core::VerifiedRelocalizationOptions options;
+  options.relocalization = options_.relocalization;
+  options.verification = options_.engine.verification;
   if (options_.adapt_to_sensor && !segments.sensor.IsPanoramic()) {
-    // The thresholds of a narrow scanner's engine (core::EngineOptionsForSensor).
-    const core::EngineOptions narrow =
-        EngineOptionsFor(core::EngineMode::kLocalizeOnly, &segments.sensor);
-    options.min_similarity = narrow.min_similarity;
-    options.matcher.localization = narrow.matcher.localization;
+    // The options the confidence was calibrated with (a 180 degree SICK), the server's threads.
+    options = core::VerifiedRelocalizationOptionsForSensor(segments.sensor);
+    options.relocalization.matcher.num_threads = options_.relocalization.matcher.num_threads;
   }
-  // The signature pre-selection knows nothing of a prior: the nodes near it may not be among
-  // the pre-selected ones, so a search filtered by a prior matches every node.
-  if (query.prior.has_value()) options.max_candidates = 0;
-  core::RelocalizationResult result = core::Relocalize(segments, map, options);
-  if (query.prior.has_value()) FilterByPrior(*query.prior, result);
-  return result;
+  options.max_hypotheses = std::max(1, query.max_hypotheses);
+  options.relocalization.max_hypotheses = options.max_hypotheses;
+  if (query.prior.has_value()) options.prior = query.prior;
+
+  if (segments.points.empty() || nodes_with_points == 0) {
+    // Nothing to verify with: the segment matcher's hypotheses, never confident.
+    core::RelocalizationOptions dp = options.relocalization;
+    // The signature pre-selection knows nothing of a prior: the nodes near it may not be among
+    // the pre-selected ones, so a search filtered by a prior matches every node.
+    if (query.prior.has_value()) dp.max_candidates = 0;
+    if (query.check) {
+      if (absl::Status s = query.check(); !s.ok()) return s;
+    }
+    core::RelocalizationResult r = core::Relocalize(segments, map, dp);
+    if (query.prior.has_value()) FilterByPrior(*query.prior, r);
+    for (const core::PoseHypothesis& h : r.hypotheses) {
+      core::VerifiedRelocalizationHypothesis v;
+      v.hypothesis = h;
+      answer.result.hypotheses.push_back(std::move(v));
+    }
+    answer.result.ambiguous = r.ambiguous;
+    answer.result.nodes_matched = r.nodes_matched;
+    answer.verified = false;
+    answer.reason = segments.points.empty()
+                        ? "not verified: segments without the scan's samples (send the raw scan)"
+                        : "not verified: the map's nodes keep no raw scans";
+    return answer;
+  }
+  absl::StatusOr<core::VerifiedRelocalizationResult> result =
+      core::RelocalizeVerified(segments, map, options, query.check);
+  if (!result.ok()) return result.status();
+  answer.result = *std::move(result);
+  answer.verified = true;
+  const core::VerifiedRelocalizationResult& r = answer.result;
+  if (r.hypotheses.empty()) {
+    answer.reason = r.verified > 0 ? "every hypothesis was contradicted by the points"
+                                   : "no hypothesis: the segments match no node";
+  } else if (r.ambiguous) {
+    answer.reason = r.best_score < options.min_confident_score
+                        ? absl::StrFormat("ambiguous: weak evidence (verified score %.0f < %.0f)",
+                                          r.best_score, options.min_confident_score)
+                        : absl::StrFormat(
+                              "ambiguous: a distinct pose scores %.0f against the best's %.0f",
+                              r.runner_up_score, r.best_score);
+  } else if (!r.confident) {
+    answer.reason = absl::StrFormat("confidence %.3f below %.3f", r.confidence,
+                                    options.min_confidence);
+  }
+  return answer;
 }
 
 absl::StatusOr<storage::MapInfo> CoreBackend::InfoOf(const std::string& name) {

@@ -69,7 +69,10 @@ class CoreBackend final : public Backend {
 
   BackendStatus GetStatus() override;
   FanOut<PoseRecord>& poses() override { return poses_; }
-  absl::StatusOr<core::RelocalizationResult> Relocalize(const RelocalizeQuery& query) override;
+  // Named map: loaded from the store with its raw scans (the nodes' points for verification)
+  // under the store's lock only, never the engine's; the engine's own map: copied under the
+  // engine's lock. The search itself runs with no lock held.
+  absl::StatusOr<RelocalizeAnswer> Relocalize(const RelocalizeQuery& query) override;
   absl::Status SetMode(core::EngineMode mode, const std::string& map_name) override;
 
   absl::StatusOr<std::vector<storage::MapInfo>> ListMaps() override;
@@ -97,6 +100,10 @@ class CoreBackend final : public Backend {
     bool sensor_checked = false;  // the options were checked against the scanner's sensor
   };
   // options_.engine for `mode`, adapted to `sensor` (see CoreBackendOptions::adapt_to_sensor).
+  // Relocalize's search in a loaded, non-empty map.
+  absl::StatusOr<RelocalizeAnswer> RelocalizeIn(const core::GraphMap& map,
+                                                const core::SegmentScan& segments,
+                                                const RelocalizeQuery& query) const;
   core::EngineOptions EngineOptionsFor(core::EngineMode mode,
                                        const core::SensorInfo* sensor) const;
 

@@ -1,6 +1,7 @@
 #include "server/services.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <functional>
 #include <memory>
@@ -240,6 +241,39 @@ class ImportReader final : public grpc::ServerReadReactor<v1::MapChunk> {
 
 bool Finite(double v) { return std::isfinite(v); }
 
+// The answer of Relocalize on the wire: the hypotheses with their point-level evidence.
+void RelocalizeAnswerToProto(const RelocalizeAnswer& answer, v1::RelocalizeResponse* out) {
+  const core::VerifiedRelocalizationResult& r = answer.result;
+  const double best = r.hypotheses.empty() ? 0.0 : r.hypotheses.front().evidence.score;
+  for (const core::VerifiedRelocalizationHypothesis& h : r.hypotheses) {
+    v1::Hypothesis* p = out->add_hypotheses();
+    ToProto(h.hypothesis, p);
+    if (!answer.verified) continue;
+    const core::PointMatchResult& e = h.evidence;
+    v1::Verification* v = p->mutable_verification();
+    v->set_score(e.score);
+    v->set_inlier_fraction(e.InlierFraction());
+    v->set_violation_fraction(e.ViolationFraction());
+    v->set_inliers(e.forward.inliers + e.backward.inliers);
+    v->set_violations(e.forward.violations + e.backward.violations);
+    v->set_visible_points(e.forward.visible + e.backward.visible);
+    v->set_rms_m(e.rms_m);
+    v->set_relative_score(best > 0.0 ? e.score / best : 0.0);
+  }
+  out->set_ambiguous(r.ambiguous);
+  out->set_num_segments(answer.num_segments);
+  out->set_status(r.hypotheses.empty() ? v1::POSE_STATUS_LOST
+                                       : ToProto(r.hypotheses.front().hypothesis.status));
+  out->set_verified(answer.verified);
+  out->set_confidence(answer.verified ? r.confidence : 0.0);
+  out->set_confident(answer.verified && r.confident);
+  out->set_reason(answer.reason);
+  out->set_nodes_searched(r.nodes_matched);
+  out->set_map_nodes(r.map_nodes);
+  out->set_hypotheses_verified(r.verified);
+  out->set_hypotheses_rejected(r.rejected);
+}
+
 }  // namespace
 
 absl::Status ValidateMapName(const std::string& name, const std::string& field) {
@@ -319,12 +353,22 @@ grpc::ServerUnaryReactor* LocalizationService::Relocalize(grpc::CallbackServerCo
     prior.covariance = *cov;
     query.prior = prior;
   }
+  // The call's deadline bounds the search: the worker stops within one candidate's work once it
+  // passed or the client went away (the context outlives the work: Defer finishes the call
+  // after it).
+  const std::chrono::system_clock::time_point deadline = context->deadline();
+  query.check = [context, deadline]() -> absl::Status {
+    if (deadline != std::chrono::system_clock::time_point::max() &&
+        std::chrono::system_clock::now() >= deadline) {
+      return absl::DeadlineExceededError("Relocalize: the deadline passed during the search");
+    }
+    if (context->IsCancelled()) return absl::CancelledError("Relocalize: cancelled by the client");
+    return absl::OkStatus();
+  };
   return Defer(context, executor_, [this, query = std::move(query), response] {
-    absl::StatusOr<core::RelocalizationResult> result = backend_->Relocalize(query);
-    if (!result.ok()) return result.status();
-    for (const core::PoseHypothesis& h : result->hypotheses) ToProto(h, response->add_hypotheses());
-    response->set_ambiguous(result->ambiguous);
-    if (query.segments.has_value()) response->set_num_segments(query.segments->size());
+    absl::StatusOr<RelocalizeAnswer> answer = backend_->Relocalize(query);
+    if (!answer.ok()) return answer.status();
+    RelocalizeAnswerToProto(*answer, response);
     return absl::OkStatus();
   });
 }

@@ -113,6 +113,7 @@ panoloc_add_test(server_test
     server/end_to_end_test.cc
     server/fan_out_test.cc
     server/map_archive_test.cc
+    server/relocalize_end_to_end_test.cc
     server/request_bounds_end_to_end_test.cc
     server/security_test.cc
     server/services_test.cc

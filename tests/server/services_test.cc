@@ -29,21 +29,31 @@ class FakeBackend final : public Backend {
     return s;
   }
   FanOut<PoseRecord>& poses() override { return poses_; }
-  absl::StatusOr<core::RelocalizationResult> Relocalize(const RelocalizeQuery& query) override {
+  absl::StatusOr<RelocalizeAnswer> Relocalize(const RelocalizeQuery& query) override {
     absl::MutexLock lock(&mu_);
     last_query_ = query;
     if (!query.map_name.empty() && !maps_.contains(query.map_name)) {
       return absl::NotFoundError("no map named '" + query.map_name + "'");
     }
-    core::RelocalizationResult result;
-    core::PoseHypothesis h;
+    RelocalizeAnswer answer;
+    answer.verified = true;
+    answer.num_segments = 7;
+    core::VerifiedRelocalizationHypothesis v;
+    core::PoseHypothesis& h = v.hypothesis;
     h.node = 3;
     h.frame = 1;
     h.pose = core::Pose2(1.0, 2.0, 0.5);
     h.status = core::LocalizationStatus::kComplete;
     h.q = 9.5;
-    result.hypotheses.push_back(h);
-    return result;
+    v.evidence.score = 200.0;
+    v.evidence.forward = {100, 90, 80, 2};
+    v.evidence.backward = {110, 100, 90, 3};
+    answer.result.hypotheses.push_back(v);
+    answer.result.confidence = 0.99;
+    answer.result.confident = true;
+    answer.result.map_nodes = 3;
+    answer.result.nodes_matched = 3;
+    return answer;
   }
   absl::Status SetMode(core::EngineMode mode, const std::string& map_name) override {
     absl::MutexLock lock(&mu_);
@@ -186,10 +196,27 @@ TEST_F(ServicesTest, RelocalizeConvertsTheRequestAndTheHypotheses) {
   EXPECT_DOUBLE_EQ(r->hypotheses(0).pose().y_m(), 2.0);
   EXPECT_EQ(r->hypotheses(0).status(), v1::POSE_STATUS_COMPLETE);
   EXPECT_EQ(r->hypotheses(0).covariance().values_size(), 9);
+  // The evidence and the answer's verdict.
+  const v1::Verification& v = r->hypotheses(0).verification();
+  EXPECT_DOUBLE_EQ(v.score(), 200.0);
+  EXPECT_EQ(v.inliers(), 170);
+  EXPECT_EQ(v.visible_points(), 190);
+  EXPECT_EQ(v.violations(), 5);
+  EXPECT_DOUBLE_EQ(v.inlier_fraction(), 170.0 / 190.0);
+  EXPECT_DOUBLE_EQ(v.relative_score(), 1.0);
+  EXPECT_TRUE(r->verified());
+  EXPECT_TRUE(r->confident());
+  EXPECT_DOUBLE_EQ(r->confidence(), 0.99);
+  EXPECT_EQ(r->status(), v1::POSE_STATUS_COMPLETE);
+  EXPECT_EQ(r->num_segments(), 7);
+  EXPECT_EQ(r->map_nodes(), 3);
   const RelocalizeQuery q = backend_.last_query();
   EXPECT_EQ(q.max_hypotheses, 3);
   ASSERT_TRUE(q.scan.has_value());
   EXPECT_EQ(q.scan->size(), 90);
+  // The call's deadline and cancellation reach the backend as a check (not called here: it
+  // reads the call's context, which ended with the call).
+  EXPECT_TRUE(static_cast<bool>(q.check));
 }
 
 TEST_F(ServicesTest, RelocalizeRefusesBadInputNamingTheField) {
