@@ -186,7 +186,13 @@ void BatchRunner::Work() {
 
 void BatchRunner::RunJob(storage::JobStore& store, const storage::JobInfo& job) {
   bool cancelled = job.cancel_requested;
-  absl::Status status = cancelled ? absl::OkStatus() : RunJobScans(store, job, &cancelled);
+  bool finished = false;
+  absl::Status status =
+      cancelled ? absl::OkStatus() : RunJobScans(store, job, &cancelled, &finished);
+  if (status.ok() && finished) {  // ended with its map, in the map's transaction
+    Notify();
+    return;
+  }
   {
     absl::MutexLock lock(&work_mu_);
     // Stopped mid-job: it stays RUNNING and is re-queued by the next start.
@@ -208,7 +214,7 @@ void BatchRunner::RunJob(storage::JobStore& store, const storage::JobInfo& job) 
 }
 
 absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::JobInfo& job,
-                                      bool* cancelled) {
+                                      bool* cancelled, bool* finished) {
   absl::StatusOr<std::vector<storage::JobScan>> first = store.LoadScans(job.id, 0, 1);
   if (!first.ok()) return first.status();
   if (first->empty()) return absl::DataLossError(absl::StrCat("job ", job.id, " has no scans"));
@@ -289,7 +295,23 @@ absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::J
                                              "' was changed by another writer while the job ran; "
                                              "its result was not saved"));
     }
-    if (absl::Status s = maps->SaveMap(map_id, engine->map()); !s.ok()) return s;
+    // The map and the job's end commit in one transaction (issue 18, item 7c: killed between a
+    // separate save and FinishJob, the job stayed RUNNING and its re-run continued the map it
+    // had already saved, 31 -> 51 nodes). Killed before the commit, neither is stored and the
+    // re-run starts from the map as it was.
+    if (absl::Status s = maps->SaveMapAndThen(
+            map_id, engine->map(),
+            [&](storage::Database& db) {
+              if (options_.after_map_written_for_testing) {
+                options_.after_map_written_for_testing(job.id);
+              }
+              return storage::JobStore::FinishJobIn(db, job.id, storage::JobState::kDone, "",
+                                                    NowUnix());
+            });
+        !s.ok()) {
+      return s;
+    }
+    *finished = true;
   }
   return absl::OkStatus();
 }

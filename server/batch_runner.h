@@ -36,6 +36,10 @@ struct BatchRunnerOptions {
   int64_t max_scans_per_job = 200000;
   // How often an idle worker looks for jobs queued by another process, > 0.
   absl::Duration idle_poll = absl::Seconds(1);
+  // Tests only: called inside the transaction that stores a MAPPING job's map and ends the job,
+  // after the map is written and before the job is marked done (a crash test kills the
+  // process there).
+  std::function<void(storage::JobId)> after_map_written_for_testing;
 };
 
 // Offline matching of recorded scans: jobs are kept in SQLite (storage::JobStore), run on worker
@@ -84,8 +88,9 @@ class BatchRunner {
   void Work();
   // Runs one claimed job to its end, or until Stop.
   void RunJob(storage::JobStore& store, const storage::JobInfo& job);
+  // *finished: the job was ended with its map (MAPPING into a stored map), in one transaction.
   absl::Status RunJobScans(storage::JobStore& store, const storage::JobInfo& job,
-                           bool* cancelled);
+                           bool* cancelled, bool* finished);
   void Notify();
 
   const BatchRunnerOptions options_;

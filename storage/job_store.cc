@@ -297,34 +297,44 @@ absl::StatusOr<bool> JobStore::AppendResults(JobId id, const std::vector<JobResu
 
 absl::Status JobStore::FinishJob(JobId id, JobState state, const std::string& error,
                                  double finished_unix_s) {
+  PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
+  PANOLOC_RETURN_IF_ERROR(FinishJobIn(*db_, id, state, error, finished_unix_s));
+  return txn.Commit();
+}
+
+absl::Status JobStore::FinishJobIn(Database& db, JobId id, JobState state,
+                                   const std::string& error, double finished_unix_s) {
   if (!IsTerminal(state)) {
     return absl::InvalidArgumentError(
         absl::StrCat("state: ", JobStateName(state), " does not end a job"));
   }
-  PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
-  PANOLOC_ASSIGN_OR_RETURN(JobInfo job, GetJob(id));
-  if (job.state != JobState::kRunning) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("job ", id, " is ", JobStateName(job.state), ", not running"));
+  if (!db.InTransaction()) return absl::FailedPreconditionError("FinishJobIn needs a transaction");
+  {
+    PANOLOC_ASSIGN_OR_RETURN(StatementRef sel,
+                             db.Prepare("SELECT state FROM jobs WHERE job_id = ?1"));
+    PANOLOC_RETURN_IF_ERROR(sel->BindInt64(1, id));
+    PANOLOC_ASSIGN_OR_RETURN(bool row, sel->Step());
+    if (!row) return absl::NotFoundError(absl::StrCat("job ", id, " not found"));
+    const auto current = static_cast<JobState>(sel->ColumnInt64(0));
+    if (current != JobState::kRunning) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("job ", id, " is ", JobStateName(current), ", not running"));
+    }
   }
   {
     PANOLOC_ASSIGN_OR_RETURN(
         StatementRef upd,
-        db_->Prepare("UPDATE jobs SET state = ?2, error = ?3, finished_unix_s = ?4 "
-                     "WHERE job_id = ?1"));
+        db.Prepare("UPDATE jobs SET state = ?2, error = ?3, finished_unix_s = ?4 "
+                   "WHERE job_id = ?1"));
     PANOLOC_RETURN_IF_ERROR(upd->BindInt64(1, id));
     PANOLOC_RETURN_IF_ERROR(upd->BindInt64(2, static_cast<int>(state)));
     PANOLOC_RETURN_IF_ERROR(upd->BindText(3, error));
     PANOLOC_RETURN_IF_ERROR(upd->BindDouble(4, finished_unix_s));
     PANOLOC_RETURN_IF_ERROR(upd->Run());
   }
-  {
-    PANOLOC_ASSIGN_OR_RETURN(StatementRef del,
-                             db_->Prepare("DELETE FROM job_scans WHERE job_id = ?1"));
-    PANOLOC_RETURN_IF_ERROR(del->BindInt64(1, id));
-    PANOLOC_RETURN_IF_ERROR(del->Run());
-  }
-  return txn.Commit();
+  PANOLOC_ASSIGN_OR_RETURN(StatementRef del, db.Prepare("DELETE FROM job_scans WHERE job_id = ?1"));
+  PANOLOC_RETURN_IF_ERROR(del->BindInt64(1, id));
+  return del->Run();
 }
 
 absl::StatusOr<JobInfo> JobStore::CancelJob(JobId id, double now_unix_s) {

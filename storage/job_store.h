@@ -117,6 +117,10 @@ class JobStore {
   // Ends a RUNNING job as kDone, kFailed (with `error`) or kCancelled and deletes its scans.
   absl::Status FinishJob(JobId id, JobState state, const std::string& error,
                          double finished_unix_s);
+  // FinishJob's writes on another connection `db` of the same file, inside the transaction it
+  // holds (MapStore::SaveMapAndThen), which the caller commits.
+  static absl::Status FinishJobIn(Database& db, JobId id, JobState state,
+                                  const std::string& error, double finished_unix_s);
   // A QUEUED job is cancelled at once; a RUNNING one is asked to stop (the worker ends it at its
   // next batch). FailedPrecondition for a job that has ended; NotFound for an unknown id.
   absl::StatusOr<JobInfo> CancelJob(JobId id, double now_unix_s);

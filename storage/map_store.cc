@@ -342,6 +342,20 @@ absl::Status MapStore::SaveEdge(MapId map, const core::Edge& edge) {
 absl::Status MapStore::SaveMap(MapId map, const core::GraphMap& graph,
                                const std::optional<GlobalPoses>& global) {
   PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
+  PANOLOC_RETURN_IF_ERROR(SaveMapInTransaction(map, graph, global));
+  return txn.Commit();
+}
+
+absl::Status MapStore::SaveMapAndThen(MapId map, const core::GraphMap& graph,
+                                      const std::function<absl::Status(Database&)>& then) {
+  PANOLOC_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_.get()));
+  PANOLOC_RETURN_IF_ERROR(SaveMapInTransaction(map, graph, std::nullopt));
+  PANOLOC_RETURN_IF_ERROR(then(*db_));
+  return txn.Commit();
+}
+
+absl::Status MapStore::SaveMapInTransaction(MapId map, const core::GraphMap& graph,
+                                            const std::optional<GlobalPoses>& global) {
   PANOLOC_RETURN_IF_ERROR(RequireMap(map));
   for (core::FrameId id : graph.FrameIds()) {
     PANOLOC_RETURN_IF_ERROR(WriteFrame(map, *graph.FindFrame(id)));
@@ -355,7 +369,7 @@ absl::Status MapStore::SaveMap(MapId map, const core::GraphMap& graph,
     PANOLOC_ASSIGN_OR_RETURN(int64_t revision, Revision(map));
     PANOLOC_RETURN_IF_ERROR(WriteGlobalPosesInTransaction(map, *global, revision));
   }
-  return txn.Commit();
+  return absl::OkStatus();
 }
 
 absl::StatusOr<int64_t> MapStore::Revision(MapId map) {

@@ -2,6 +2,7 @@
 #define PANOLOC_STORAGE_MAP_STORE_H_
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
@@ -146,6 +147,13 @@ class MapStore {
   // the revision this write makes), so that an imported map never has half of them.
   absl::Status SaveMap(MapId map, const core::GraphMap& graph,
                        const std::optional<GlobalPoses>& global = std::nullopt);
+  // SaveMap without global poses, then `then` on this connection inside the same transaction:
+  // both commit or neither does (an error of `then` rolls the map back). For a change that must
+  // not outlive the map write or be lost with it: a batch job's completion
+  // (JobStore::FinishJobIn), so that a job killed after its map was saved cannot run again on
+  // top of its own result (issue 18, item 7c).
+  absl::Status SaveMapAndThen(MapId map, const core::GraphMap& graph,
+                              const std::function<absl::Status(Database&)>& then);
 
   // The map's current revision. NotFound for an unknown map.
   absl::StatusOr<int64_t> Revision(MapId map);
@@ -180,6 +188,8 @@ class MapStore {
  private:
   explicit MapStore(std::unique_ptr<Database> db) : db_(std::move(db)) {}
   absl::Status RequireMap(MapId map);
+  absl::Status SaveMapInTransaction(MapId map, const core::GraphMap& graph,
+                                    const std::optional<GlobalPoses>& global);
   absl::Status WriteFrame(MapId map, const core::Frame& frame);
   absl::Status WriteNode(MapId map, const core::Node& node);
   absl::Status WriteEdge(MapId map, const core::Edge& edge);
