@@ -76,7 +76,9 @@ absl::StatusOr<std::unique_ptr<Client>> Client::Create(const std::string& addres
     }
     credentials = grpc::SslCredentials(ssl);
   }
-  return std::make_unique<Client>(grpc::CreateChannel(address, credentials), options);
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(kMaxReceiveMessageBytes);
+  return std::make_unique<Client>(grpc::CreateCustomChannel(address, credentials, args), options);
 }
 
 Client::Client(std::shared_ptr<grpc::Channel> channel, const ClientOptions& options)
@@ -158,6 +160,18 @@ absl::StatusOr<v1::MapInfo> Client::GetMap(const std::string& name) {
 absl::StatusOr<std::vector<v1::Node>> Client::ListNodes(const v1::ListNodesRequest& request) {
   PANOLOC_UNARY(maps_, ListNodes, request, v1::ListNodesResponse);
   return std::vector<v1::Node>(response.nodes().begin(), response.nodes().end());
+}
+
+absl::StatusOr<v1::OptimizeMapResponse> Client::OptimizeMap(const std::string& name,
+                                                            absl::Duration deadline) {
+  v1::OptimizeMapRequest request;
+  request.set_name(name);
+  grpc::ClientContext context;
+  Prepare(context, deadline);
+  v1::OptimizeMapResponse response;
+  grpc::Status status = maps_->OptimizeMap(&context, request, &response);
+  if (!status.ok()) return FromGrpcStatus(status);
+  return response;
 }
 
 absl::StatusOr<v1::Node> Client::GetNode(const std::string& map_name, int64_t node,

@@ -41,6 +41,10 @@ struct ExportedMap {
   std::string data;
 };
 
+// Replies up to this size are accepted (gRPC's default is 4 MB): ListNodes with include_scans
+// returns every node's scans at once (a few MB for a building of a few hundred nodes).
+inline constexpr int kMaxReceiveMessageBytes = 512 * 1024 * 1024;
+
 // A C++ client of the panoloc API. Every call carries a deadline (ClientOptions::deadline for
 // unary calls, the given duration for streams) and returns the server's status as absl::Status.
 // Thread-safe (calls may be made concurrently).
@@ -80,6 +84,10 @@ class Client {
   absl::StatusOr<ExportedMap> ExportMap(const std::string& name);
   absl::StatusOr<panoloc::v1::MapInfo> ImportMap(const std::string& name,
                                                  const ExportedMap& map);
+  // Loop closure and pose-graph optimisation of a stored map on the server, with `deadline`
+  // (seconds to minutes: longer than a query's).
+  absl::StatusOr<panoloc::v1::OptimizeMapResponse> OptimizeMap(const std::string& name,
+                                                               absl::Duration deadline);
 
   // --- ScannerService ---
   absl::StatusOr<panoloc::v1::ScannerInfo> GetScannerInfo();

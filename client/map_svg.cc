@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <numbers>
+#include <set>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -348,7 +350,7 @@ class Renderer {
   }
 
   std::string FrameName(int64_t frame) const {
-    std::string name = absl::StrCat("frame ", frame);
+    std::string name = absl::StrCat(XmlEscape(input_.frame_noun), " ", frame);
     auto it = input_.frame_labels.find(frame);
     if (it != input_.frame_labels.end() && !it->second.empty()) {
       absl::StrAppend(&name, " ", XmlEscape(it->second));
@@ -374,7 +376,8 @@ class Renderer {
     }
     absl::StrAppend(&out, "<text class=\"map-title\" x=\"", Px(x0), "\" y=\"", Px(y + 4.0),
                     "\">map ", XmlEscape(input_.map_name), ": ", by_id_.size(), " nodes, ",
-                    num_edges, " edges, ", frames_.size(), " frames</text>\n");
+                    num_edges, " edges, ", frames_.size(), " ", XmlEscape(input_.frame_noun),
+                    frames_.size() == 1 ? "" : "s", "</text>\n");
     for (const auto& [frame, info] : frames_) {
       y += kRowPx;
       absl::StrAppend(&out, "<rect class=\"legend-swatch\" x=\"", Px(x0), "\" y=\"", Px(y - 5.0),
@@ -454,6 +457,52 @@ std::string XmlEscape(const std::string& text) {
         out +=
             (static_cast<unsigned char>(c) < 0x20 && c != '\t' && c != '\n' && c != '\r') ? '?' : c;
     }
+  }
+  return out;
+}
+
+MapSvgInput AtGlobalPoses(const MapSvgInput& input) {
+  MapSvgInput out;
+  out.map_name = input.map_name;
+  out.frame_noun = "component";
+  // Per node: the map from its local frame to its component, X_global * X_local^-1.
+  struct Move {
+    double c = 1.0, s = 0.0, tx = 0.0, ty = 0.0;
+    v1::Point2D Apply(const v1::Point2D& p) const {
+      v1::Point2D q;
+      q.set_x_m(c * p.x_m() - s * p.y_m() + tx);
+      q.set_y_m(s * p.x_m() + c * p.y_m() + ty);
+      return q;
+    }
+  };
+  std::map<int64_t, Move> moves;
+  std::map<int64_t, std::set<int64_t>> frames_of_component;
+  for (const v1::Node& n : input.nodes) {
+    if (!n.has_global_pose()) continue;
+    const v1::Pose2D& l = n.pose();
+    const v1::Pose2D& g = n.global_pose();
+    const double dphi = g.theta_rad() - l.theta_rad();
+    Move m{std::cos(dphi), std::sin(dphi), 0.0, 0.0};
+    m.tx = g.x_m() - (m.c * l.x_m() - m.s * l.y_m());
+    m.ty = g.y_m() - (m.s * l.x_m() + m.c * l.y_m());
+    moves[n.id()] = m;
+    v1::Node moved = n;
+    moved.set_frame(n.component());
+    *moved.mutable_pose() = g;
+    moved.clear_covariance();
+    out.nodes.push_back(std::move(moved));
+    frames_of_component[n.component()].insert(n.frame());
+  }
+  for (const v1::Edge& e : input.edges) {
+    auto from = moves.find(e.from());
+    if (from == moves.end() || moves.count(e.to()) == 0) continue;
+    v1::Edge moved = e;
+    for (v1::Point2D& w : *moved.mutable_waypoints()) w = from->second.Apply(w);
+    out.edges.push_back(std::move(moved));
+  }
+  for (const auto& [component, frames] : frames_of_component) {
+    out.frame_labels[component] =
+        absl::StrCat("(", frames.size(), frames.size() == 1 ? " frame)" : " frames)");
   }
   return out;
 }

@@ -45,6 +45,9 @@ struct MapSvgInput {
   // Optional names of frames by id ("frame ID" when absent); a labelled frame without nodes is
   // drawn as its origin axes only.
   std::map<int64_t, std::string> frame_labels;
+  // What a "frame" of `nodes` is, in the legend: "frame" (a local coordinate system) or
+  // "component" (AtGlobalPoses).
+  std::string frame_noun = "frame";
 };
 
 // The map as a standalone SVG document. Frames are unrelated local coordinate systems, so each
@@ -59,6 +62,14 @@ struct MapSvgInput {
 // unknown nodes are skipped. InvalidArgument for invalid options.
 absl::StatusOr<std::string> RenderMapSvg(const MapSvgInput& input,
                                          const MapSvgOptions& options = {});
+
+// The input as RenderMapSvg draws a map at its global poses (OptimizeMap): every node moved to
+// Node.global_pose and into its component as its "frame" (labelled "component K (F frames)"),
+// each waypoint moved with its edge's source node, covariances dropped (they are relative to
+// the local frame's origin, which the component does not keep). Each component is then one
+// floor plan; components are laid out side by side as frames were. Nodes without a global
+// pose are dropped, with their edges.
+MapSvgInput AtGlobalPoses(const MapSvgInput& input);
 
 // `text` with & < > " ' replaced by XML entities and control characters that XML 1.0 cannot
 // carry (all below 0x20 but tab, newline, carriage return) replaced by '?'.

@@ -8,6 +8,8 @@
 //   panoloc map ls | show NAME | create NAME | delete NAME | nodes NAME [--frame F --radius R
 //               --x X --y Y] | edges NAME [--node N] | route NAME --from A --to B |
 //               export NAME OUT | import NAME IN | render NAME --out FILE.svg [--scans]
+//               [--local] | optimize NAME | export-grid NAME --out DIR [--resolution M]
+//               [--component K]
 //   panoloc batch submit LOG --mode mapping|chained|best-match|localize-only [--map NAME]
 //                [--use-odometry] [--wait] [--tum OUT.tum] [--jsonl OUT.jsonl]
 //   panoloc batch ls | status ID | results ID [--tum OUT.tum] [--jsonl OUT.jsonl] | cancel ID
@@ -18,11 +20,13 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <map>
 #include <memory>
 #include <optional>
+#include <set>
 #include <sstream>
 #include <string>
 #include <utility>
@@ -39,6 +43,7 @@
 #include "client/client.h"
 #include "client/map_svg.h"
 #include "client/output.h"
+#include "core/occupancy_grid.h"
 #include "core/pose2.h"
 #include "hw/carmen_log.h"
 
@@ -79,6 +84,14 @@ ABSL_FLAG(double, upload_timeout, 600.0, "batch submit: deadline of the upload, 
 ABSL_FLAG(std::string, out, "", "map render: the SVG file to write");
 ABSL_FLAG(bool, scans, false, "map render: draw the nodes' reference scans");
 ABSL_FLAG(bool, ellipses, true, "map render: draw 1-sigma covariance ellipses of the nodes");
+ABSL_FLAG(bool, local, false,
+          "map render: draw the frames side by side even when the map has global poses");
+ABSL_FLAG(double, optimize_timeout, 600.0, "map optimize: deadline of the call, seconds");
+ABSL_FLAG(double, resolution, 0.05, "map export-grid: cell size, metres");
+ABSL_FLAG(int64_t, component, -1, "map export-grid: the component (-1: the largest)");
+ABSL_FLAG(double, occupied_fraction, panoloc::core::OccupancyGridOptions{}.occupied_fraction,
+          "map export-grid: a cell is occupied when its hits are at least this fraction of the "
+          "beams that hit or crossed it");
 
 namespace {
 
@@ -405,9 +418,14 @@ void PrintEdge(const v1::Edge& e) {
 }
 
 void PrintMap(const v1::MapInfo& m) {
-  std::printf("%-24s id=%lld frames=%lld nodes=%lld edges=%lld\n", m.name().c_str(),
+  std::printf("%-24s id=%lld frames=%lld nodes=%lld edges=%lld", m.name().c_str(),
               static_cast<long long>(m.id()), static_cast<long long>(m.num_frames()),
               static_cast<long long>(m.num_nodes()), static_cast<long long>(m.num_edges()));
+  if (m.has_global_poses()) {
+    std::printf(" components=%lld%s", static_cast<long long>(m.num_components()),
+                m.global_poses_stale() ? " (global poses stale: run map optimize)" : "");
+  }
+  std::printf("\n");
 }
 
 // map render: every node (with its scan for --scans) and edge of the stored map, as SVG.
@@ -422,28 +440,158 @@ int RenderMap(Client& client, const std::string& name) {
   v1::ListNodesRequest request;
   request.set_map_name(name);
   request.set_frame(-1);
+  // The scans of all nodes in the same call (one read of the map on the server).
+  request.set_include_scans(options.scans);
   absl::StatusOr<std::vector<v1::Node>> nodes = client.ListNodes(request);
   if (!nodes.ok()) return Fail(nodes.status());
   input.nodes = *std::move(nodes);
-  if (options.scans) {
-    for (v1::Node& n : input.nodes) {
-      absl::StatusOr<v1::Node> with_scan = client.GetNode(name, n.id(), /*include_scan=*/true);
-      if (!with_scan.ok()) return Fail(with_scan.status());
-      n = *std::move(with_scan);
-      n.clear_raw_scan();  // only the segments are drawn
-    }
-  }
+  for (v1::Node& n : input.nodes) n.clear_raw_scan();  // only the segments are drawn
   absl::StatusOr<std::vector<v1::Edge>> edges = client.ListEdges(name, -1);
   if (!edges.ok()) return Fail(edges.status());
   input.edges = *std::move(edges);
+  // At the global poses, one floor plan per component, when the map has current ones.
+  const bool has_global = std::any_of(input.nodes.begin(), input.nodes.end(),
+                                      [](const v1::Node& n) { return n.has_global_pose(); });
+  const bool stale = std::any_of(input.nodes.begin(), input.nodes.end(),
+                                 [](const v1::Node& n) { return n.global_pose_stale(); });
+  if (has_global && stale) {
+    std::fprintf(stderr,
+                 "panoloc: the global poses of %s are stale (the map changed since map "
+                 "optimize): drawing its frames side by side\n",
+                 name.c_str());
+  }
+  const bool global = has_global && !stale && !absl::GetFlag(FLAGS_local);
+  if (global) input = panoloc::client::AtGlobalPoses(input);
   absl::StatusOr<std::string> svg = panoloc::client::RenderMapSvg(input, options);
   if (!svg.ok()) return Fail(svg.status());
   std::ofstream out(out_path, std::ios::binary);
   out << *svg;
   out.close();
   if (!out) return Fail(absl::UnavailableError("cannot write " + out_path));
-  std::printf("rendered %s: %zu nodes, %zu edges -> %s\n", name.c_str(), input.nodes.size(),
-              input.edges.size(), out_path.c_str());
+  std::printf("rendered %s: %zu nodes, %zu edges, %s -> %s\n", name.c_str(), input.nodes.size(),
+              input.edges.size(), global ? "at the global poses" : "frames side by side",
+              out_path.c_str());
+  return 0;
+}
+
+// map optimize: loop closure and pose-graph optimisation on the server.
+int OptimizeMap(Client& client, const std::string& name) {
+  absl::StatusOr<v1::OptimizeMapResponse> r =
+      client.OptimizeMap(name, absl::Seconds(absl::GetFlag(FLAGS_optimize_timeout)));
+  if (!r.ok()) return Fail(r.status());
+  std::printf(
+      "optimized %s: %d nodes, %d frames -> %d components (largest %d nodes); loops: %d "
+      "candidates, %d verified, %d accepted, %d switched off; %d rounds; %.2f s (last solve "
+      "%.2f s); global poses for revision %lld\n",
+      name.c_str(), r->nodes(), r->frames_before(), r->components_after(),
+      r->largest_component_nodes(), r->loop_candidates(), r->loops_verified(),
+      r->loops_accepted(), r->loops_switched_off(), r->optimization_rounds(), r->time_s(),
+      r->optimization_time_s(), static_cast<long long>(r->map().global_revision()));
+  return 0;
+}
+
+// The returns of a node's scan in its sensor frame: the raw samples with a range (as
+// core::Scan counts them valid), or points along its segments when it kept no raw scan.
+std::vector<Eigen::Vector2d> ScanReturns(const v1::Node& node, double step_m) {
+  std::vector<Eigen::Vector2d> points;
+  if (node.has_raw_scan() && node.raw_scan().ranges_m_size() > 0) {
+    const v1::Scan& scan = node.raw_scan();
+    const int n = std::min(scan.ranges_m_size(), scan.angles_rad_size());
+    for (int i = 0; i < n; ++i) {
+      const double r = scan.ranges_m(i);
+      if (!std::isfinite(r) || r <= 0.0 || r <= scan.sensor().min_range_m() ||
+          r >= scan.sensor().max_range_m()) {
+        continue;
+      }
+      points.emplace_back(r * std::cos(scan.angles_rad(i)), r * std::sin(scan.angles_rad(i)));
+    }
+    return points;
+  }
+  for (const v1::LineSegment& s : node.segments().segments()) {
+    const Eigen::Vector2d a(s.start_x_m(), s.start_y_m()), b(s.end_x_m(), s.end_y_m());
+    const int k = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step_m)));
+    for (int j = 0; j <= k; ++j) points.push_back(a + (b - a) * (static_cast<double>(j) / k));
+  }
+  return points;
+}
+
+// map export-grid: the occupancy grid of one component at the global poses, as map_server's
+// PGM + YAML.
+int ExportGrid(Client& client, const std::string& name) {
+  const std::string dir = absl::GetFlag(FLAGS_out);
+  if (dir.empty()) {
+    return Usage("map export-grid NAME --out DIR [--resolution M] [--component K]");
+  }
+  panoloc::core::OccupancyGridOptions options;
+  options.resolution_m = absl::GetFlag(FLAGS_resolution);
+  options.occupied_fraction = absl::GetFlag(FLAGS_occupied_fraction);
+  if (absl::Status s = panoloc::core::Validate(options); !s.ok()) return Fail(s);
+  v1::ListNodesRequest request;
+  request.set_map_name(name);
+  request.set_frame(-1);
+  request.set_include_scans(true);
+  absl::StatusOr<std::vector<v1::Node>> nodes = client.ListNodes(request);
+  if (!nodes.ok()) return Fail(nodes.status());
+  std::map<int64_t, int> sizes;
+  for (const v1::Node& n : *nodes) {
+    if (n.global_pose_stale()) {
+      return Fail(absl::FailedPreconditionError(absl::StrCat(
+          "the global poses of ", name,
+          " are stale (the map changed since map optimize): run panoloc map optimize ", name)));
+    }
+    if (n.has_global_pose()) ++sizes[n.component()];
+  }
+  if (sizes.empty()) {
+    return Fail(absl::FailedPreconditionError(absl::StrCat(
+        name, " has no global poses: run panoloc map optimize ", name, " first")));
+  }
+  int64_t component = absl::GetFlag(FLAGS_component);
+  if (component < 0) {
+    component = std::max_element(sizes.begin(), sizes.end(), [](const auto& a, const auto& b) {
+                  return a.second < b.second;
+                })->first;
+  } else if (sizes.count(component) == 0) {
+    return Fail(absl::NotFoundError(absl::StrCat(name, " has no component ", component, " (0 to ",
+                                                 sizes.rbegin()->first, ")")));
+  }
+  std::vector<panoloc::core::GridScan> scans;
+  std::set<int64_t> frames;
+  for (const v1::Node& n : *nodes) {
+    if (!n.has_global_pose() || n.component() != component) continue;
+    panoloc::core::GridScan scan;
+    scan.T_world_sensor = panoloc::core::Pose2(n.global_pose().x_m(), n.global_pose().y_m(),
+                                               n.global_pose().theta_rad());
+    scan.points = ScanReturns(n, 0.5 * options.resolution_m);
+    scans.push_back(std::move(scan));
+    frames.insert(n.frame());
+  }
+  absl::StatusOr<panoloc::core::OccupancyGrid> grid =
+      panoloc::core::BuildOccupancyGrid(scans, options);
+  if (!grid.ok()) return Fail(grid.status());
+  std::error_code error;
+  std::filesystem::create_directories(dir, error);
+  if (error) return Fail(absl::UnavailableError(absl::StrCat("cannot create ", dir, ": ",
+                                                             error.message())));
+  const std::string pgm_path = (std::filesystem::path(dir) / "map.pgm").string();
+  const std::string yaml_path = (std::filesystem::path(dir) / "map.yaml").string();
+  for (const auto& [path, text] :
+       {std::pair{pgm_path, panoloc::core::OccupancyGridPgm(*grid)},
+        std::pair{yaml_path, panoloc::core::OccupancyGridYaml(*grid, "map.pgm")}}) {
+    std::ofstream out(path, std::ios::binary);
+    out << text;
+    out.close();
+    if (!out) return Fail(absl::UnavailableError("cannot write " + path));
+  }
+  using panoloc::core::CellState;
+  std::printf(
+      "grid of %s component %lld (%zu nodes, %zu frames): %d x %d cells at %g m, origin (%.3f, "
+      "%.3f); %lld occupied, %lld free, %lld unknown -> %s, %s\n",
+      name.c_str(), static_cast<long long>(component), scans.size(), frames.size(), grid->width,
+      grid->height, grid->resolution_m, grid->origin_m.x(), grid->origin_m.y(),
+      static_cast<long long>(grid->Count(CellState::kOccupied)),
+      static_cast<long long>(grid->Count(CellState::kFree)),
+      static_cast<long long>(grid->Count(CellState::kUnknown)), pgm_path.c_str(),
+      yaml_path.c_str());
   return 0;
 }
 
@@ -499,6 +647,8 @@ int Map(Client& client, const std::vector<std::string>& args) {
     return 0;
   }
   if (sub == "render") return RenderMap(client, name);
+  if (sub == "optimize") return OptimizeMap(client, name);
+  if (sub == "export-grid") return ExportGrid(client, name);
   if (sub == "export" || sub == "import") {
     if (args.size() < 5) return Usage("map " + sub + " NAME FILE");
     const std::string& file = args[4];

@@ -13,6 +13,7 @@
 #include "absl/time/time.h"
 #include "core/engine.h"
 #include "core/graph_map.h"
+#include "core/loop_closure.h"
 #include "core/line_segment.h"
 #include "core/scan.h"
 #include "core/verified_relocalization.h"
@@ -142,6 +143,37 @@ class Backend {
   // AlreadyExists when the name is taken.
   virtual absl::StatusOr<storage::MapInfo> ImportMap(const std::string& name,
                                                      const core::GraphMap& map) = 0;
+
+  // --- Global poses (OptimizeMap) ---
+  // The map with its revision and global poses (storage::MapStore::LoadStoredMap). The default,
+  // for backends that store no global poses, is LoadMap with none.
+  virtual absl::StatusOr<storage::StoredMap> LoadStoredMap(const std::string& name,
+                                                           bool raw_scans) {
+    absl::StatusOr<core::GraphMap> map = LoadMap(name, raw_scans);
+    if (!map.ok()) return map.status();
+    storage::StoredMap stored;
+    stored.graph = std::move(*map);
+    return stored;
+  }
+  // ImportMap with the archive's global poses, stored in the same write (all or nothing).
+  // The default takes only maps without them.
+  virtual absl::StatusOr<storage::MapInfo> ImportMapWithGlobalPoses(
+      const std::string& name, const core::GraphMap& map,
+      const std::optional<storage::GlobalPoses>& global) {
+    if (global.has_value()) return absl::UnimplementedError("global poses are not stored here");
+    return ImportMap(name, map);
+  }
+  // Loop closure and pose-graph optimisation over the stored map, with
+  // core::LoopClosureOptionsForSensor for its sensor; the global poses are stored for the
+  // revision that was optimised. NotFound for an unknown map; FailedPrecondition for an empty
+  // map, one without raw scans (no points to verify a loop with) or one that changed meanwhile;
+  // DeadlineExceeded when `deadline` passed before the result was stored (nothing stored).
+  virtual absl::StatusOr<OptimizeSummary> OptimizeMap(const std::string& name,
+                                                      absl::Time deadline) {
+    (void)name;
+    (void)deadline;
+    return absl::UnimplementedError("OptimizeMap is not supported by this backend");
+  }
 
   // --- Scanner ---
   // FailedPrecondition when the server has no scanner.

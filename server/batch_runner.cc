@@ -225,6 +225,9 @@ absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::J
           : options_.engine;
   engine_options.mode = job.spec.mode;
   engine_options.use_odometry = job.spec.use_odometry;
+  // A map being made keeps its raw scans: OptimizeMap verifies loops at point level with them
+  // and export-grid casts their rays (the scan blobs hold only the segments).
+  if (job.spec.mode == core::EngineMode::kMapping) engine_options.keep_raw_scans = true;
   core::GraphMap map;
   std::unique_ptr<storage::MapStore> maps;
   storage::MapId map_id = -1;

@@ -469,6 +469,7 @@ void ToProto(const storage::MapInfo& info, v1::MapInfo* out) {
   out->set_num_frames(info.num_frames);
   out->set_num_nodes(info.num_nodes);
   out->set_num_edges(info.num_edges);
+  GlobalPosesToProto(info, out);
 }
 
 void ToProto(const core::Node& node, bool include_scan, v1::Node* out) {
@@ -776,6 +777,52 @@ void ToProto(const storage::JobResult& result, core::EngineMode mode, v1::PoseUp
   out->set_q(result.q);
   out->set_ambiguous(result.ambiguous);
   out->set_mode(ToProto(mode));
+}
+
+void ToProto(const storage::GlobalPose& global, bool stale, v1::Node* out) {
+  ToProto(global.pose, out->mutable_global_pose());
+  out->set_component(global.component);
+  out->set_global_pose_stale(stale);
+}
+
+void GlobalPosesToProto(const storage::MapInfo& info, v1::MapInfo* out) {
+  out->set_revision(info.revision);
+  out->set_has_global_poses(info.has_global_poses());
+  out->set_global_revision(info.global_revision.value_or(0));
+  out->set_global_poses_stale(info.global_poses_stale());
+  out->set_num_components(info.num_components);
+}
+
+void GlobalPosesToProto(const storage::StoredMap& map, v1::MapArchive* out) {
+  if (!map.global.has_value() || map.global_stale()) return;
+  for (v1::Node& node : *out->mutable_nodes()) {
+    auto it = map.global->nodes.find(node.id());
+    if (it != map.global->nodes.end()) ToProto(it->second, false, &node);
+  }
+}
+
+absl::StatusOr<std::optional<storage::GlobalPoses>> GlobalPosesFromProto(
+    const v1::MapArchive& archive) {
+  storage::GlobalPoses poses;
+  int with = 0;
+  for (int i = 0; i < archive.nodes_size(); ++i) {
+    with += archive.nodes(i).has_global_pose() ? 1 : 0;
+  }
+  if (with == 0) return std::optional<storage::GlobalPoses>();
+  for (int i = 0; i < archive.nodes_size(); ++i) {
+    const v1::Node& p = archive.nodes(i);
+    const std::string name = absl::StrCat("nodes[", i, "]");
+    if (!p.has_global_pose()) {
+      return Invalid(name + ".global_pose",
+                     absl::StrCat("absent while ", with, " of ", archive.nodes_size(),
+                                  " nodes have one (all or none)"));
+    }
+    absl::StatusOr<core::Pose2> pose = PoseFromProto(p.global_pose(), name + ".global_pose");
+    if (!pose.ok()) return pose.status();
+    if (p.component() < 0) return Invalid(name + ".component", "must be >= 0");
+    poses.nodes[p.id()] = storage::GlobalPose{*pose, p.component()};
+  }
+  return std::optional<storage::GlobalPoses>(std::move(poses));
 }
 
 }  // namespace panoloc::server

@@ -1,6 +1,7 @@
 #ifndef PANOLOC_SERVER_CONVERSIONS_H_
 #define PANOLOC_SERVER_CONVERSIONS_H_
 
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -108,6 +109,20 @@ absl::StatusOr<std::string> EncodeMapArchive(const panoloc::v1::MapArchive& arch
 absl::StatusOr<panoloc::v1::MapArchive> DecodeMapArchive(std::string_view blob);
 // InvalidArgument naming the offending element for anything that does not form a valid map.
 absl::StatusOr<core::GraphMap> MapFromProto(const panoloc::v1::MapArchive& archive);
+
+// Global poses (OptimizeMap, schema version 5). A node's global pose, component and whether
+// the map changed since they were computed.
+void ToProto(const storage::GlobalPose& global, bool stale, panoloc::v1::Node* out);
+// Revision, global poses and components of a map.
+void GlobalPosesToProto(const storage::MapInfo& info, panoloc::v1::MapInfo* out);
+// The global poses of an archive's nodes into it (fresh ones only: a stale set is not
+// exported, the imported map would take it as current).
+void GlobalPosesToProto(const storage::StoredMap& map, panoloc::v1::MapArchive* out);
+// The global poses an archive's nodes carry: absent when none does; InvalidArgument naming the
+// node when only some do (a half-optimised map), for a pose out of bounds (PoseFromProto) or a
+// negative component. The revision is left 0 (SaveMap stores them for the new map's revision).
+absl::StatusOr<std::optional<storage::GlobalPoses>> GlobalPosesFromProto(
+    const panoloc::v1::MapArchive& archive);
 
 void ToProto(const ScannerState& state, panoloc::v1::ScannerInfo* out);
 

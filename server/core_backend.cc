@@ -1,13 +1,17 @@
 #include "server/core_backend.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <map>
 #include <utility>
 
 #include <Eigen/Eigenvalues>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/time/clock.h"
+#include "core/loop_closure_presets.h"
 
 namespace panoloc::server {
 namespace {
@@ -276,6 +280,9 @@ core::EngineOptions CoreBackend::EngineOptionsFor(core::EngineMode mode,
     options.matcher.num_threads = options_.engine.matcher.num_threads;
   }
   options.mode = mode;
+  // A map being made keeps its raw scans: OptimizeMap verifies loops at point level with them
+  // and export-grid casts their rays (the scan blobs hold only the segments).
+  if (mode == core::EngineMode::kMapping) options.keep_raw_scans = true;
   return options;
 }
 
@@ -496,14 +503,99 @@ absl::StatusOr<core::GraphMap> CoreBackend::LoadMap(const std::string& name, boo
 
 absl::StatusOr<storage::MapInfo> CoreBackend::ImportMap(const std::string& name,
                                                         const core::GraphMap& map) {
+  return ImportMapWithGlobalPoses(name, map, std::nullopt);
+}
+
+absl::StatusOr<storage::MapInfo> CoreBackend::ImportMapWithGlobalPoses(
+    const std::string& name, const core::GraphMap& map,
+    const std::optional<storage::GlobalPoses>& global) {
   absl::MutexLock lock(&store_mu_);
   absl::StatusOr<storage::MapId> id = store_->CreateMap(name);
   if (!id.ok()) return id.status();
-  if (absl::Status s = store_->SaveMap(*id, map); !s.ok()) {
+  if (absl::Status s = store_->SaveMap(*id, map, global); !s.ok()) {
     (void)store_->DeleteMap(*id);
     return s;
   }
   return InfoOf(name);
+}
+
+absl::StatusOr<storage::StoredMap> CoreBackend::LoadStoredMap(const std::string& name,
+                                                              bool raw_scans) {
+  absl::MutexLock lock(&store_mu_);
+  absl::StatusOr<storage::MapId> id = store_->FindMap(name);
+  if (!id.ok()) return id.status();
+  storage::LoadOptions load;
+  load.raw_scans = raw_scans;
+  return store_->LoadStoredMap(*id, load);
+}
+
+absl::StatusOr<OptimizeSummary> CoreBackend::OptimizeMap(const std::string& name,
+                                                         absl::Time deadline) {
+  const auto start = std::chrono::steady_clock::now();
+  storage::MapId id = -1;
+  storage::StoredMap stored;
+  {
+    absl::MutexLock lock(&store_mu_);
+    absl::StatusOr<storage::MapId> found = store_->FindMap(name);
+    if (!found.ok()) return found.status();
+    id = *found;
+    storage::LoadOptions load;
+    load.raw_scans = true;  // the points to verify loops with
+    absl::StatusOr<storage::StoredMap> loaded = store_->LoadStoredMap(id, load);
+    if (!loaded.ok()) return loaded.status();
+    stored = std::move(*loaded);
+  }
+  if (stored.graph.empty()) {
+    return absl::FailedPreconditionError(absl::StrCat("map '", name, "' has no nodes"));
+  }
+  int with_points = 0;
+  absl::StatusOr<core::GraphMap> graph = core::RestoreScanPoints(stored.graph, &with_points);
+  if (!graph.ok()) return graph.status();
+  if (with_points == 0) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "map '", name,
+        "': no node keeps its raw scan, so no loop can be verified at point level (maps made "
+        "by MAPPING since schema version 5 keep them; older or imported maps without them "
+        "cannot be optimised)"));
+  }
+  stored.graph = core::GraphMap();  // the copy with points is what the pass reads
+  const core::Node& first = *graph->FindNode(graph->NodeIds().front());
+  absl::StatusOr<core::LoopClosureResult> closed =
+      core::CloseLoops(*graph, core::LoopClosureOptionsForSensor(first.scan.sensor));
+  if (!closed.ok()) {
+    return absl::Status(closed.status().code(),
+                        absl::StrCat("map '", name, "': ", closed.status().message()));
+  }
+  if (absl::Now() > deadline) {
+    return absl::DeadlineExceededError(absl::StrCat(
+        "map '", name, "': the deadline passed during the optimisation; nothing was stored"));
+  }
+  storage::GlobalPoses poses;
+  poses.revision = stored.revision;
+  for (const auto& [node, pose] : closed->global_poses) {
+    auto c = closed->component.find(node);
+    poses.nodes[node] = storage::GlobalPose{pose, c == closed->component.end() ? 0 : c->second};
+  }
+  OptimizeSummary summary;
+  {
+    absl::MutexLock lock(&store_mu_);
+    if (absl::Status s = store_->WriteGlobalPoses(id, poses); !s.ok()) return s;
+    absl::StatusOr<storage::MapInfo> info = InfoOf(name);
+    if (!info.ok()) return info.status();
+    summary.map = *std::move(info);
+  }
+  summary.nodes = graph->num_nodes();
+  summary.frames_before = graph->num_frames();
+  summary.components_after = closed->num_components;
+  std::map<int, int> sizes;
+  for (const auto& [node, c] : closed->component) {
+    summary.largest_component_nodes = std::max(summary.largest_component_nodes, ++sizes[c]);
+  }
+  summary.stats = closed->stats;
+  summary.optimization_time_s = closed->summary.time_s;
+  summary.time_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return summary;
 }
 
 absl::StatusOr<ScannerState> CoreBackend::GetScanner() {

@@ -82,6 +82,15 @@ class CoreBackend final : public Backend {
   absl::StatusOr<core::GraphMap> LoadMap(const std::string& name, bool raw_scans) override;
   absl::StatusOr<storage::MapInfo> ImportMap(const std::string& name,
                                              const core::GraphMap& map) override;
+  absl::StatusOr<storage::StoredMap> LoadStoredMap(const std::string& name,
+                                                   bool raw_scans) override;
+  absl::StatusOr<storage::MapInfo> ImportMapWithGlobalPoses(
+      const std::string& name, const core::GraphMap& map,
+      const std::optional<storage::GlobalPoses>& global) override;
+  // Loads the map (under the store's lock), runs the pass without any lock held, and stores
+  // the result under the lock if the map's revision is still the one that was loaded.
+  absl::StatusOr<OptimizeSummary> OptimizeMap(const std::string& name,
+                                              absl::Time deadline) override;
 
   absl::StatusOr<ScannerState> GetScanner() override;
   absl::StatusOr<ScannerState> ConfigureScanner(const hw::ScannerConfig& config) override;

@@ -223,7 +223,10 @@ class ImportReader final : public grpc::ServerReadReactor<v1::MapChunk> {
     if (!archive.ok()) return archive.status();
     absl::StatusOr<core::GraphMap> map = MapFromProto(*archive);
     if (!map.ok()) return map.status();
-    absl::StatusOr<storage::MapInfo> info = backend_->ImportMap(name_, *map);
+    absl::StatusOr<std::optional<storage::GlobalPoses>> global = GlobalPosesFromProto(*archive);
+    if (!global.ok()) return global.status();
+    absl::StatusOr<storage::MapInfo> info =
+        backend_->ImportMapWithGlobalPoses(name_, *map, *global);
     if (!info.ok()) return info.status();
     ToProto(*info, response_);
     return absl::OkStatus();
@@ -240,6 +243,13 @@ class ImportReader final : public grpc::ServerReadReactor<v1::MapChunk> {
 };
 
 bool Finite(double v) { return std::isfinite(v); }
+
+// The node's stored global pose, when the map has one for it.
+void AddGlobalPose(const storage::StoredMap& map, core::NodeId id, v1::Node* out) {
+  if (!map.global.has_value()) return;
+  auto it = map.global->nodes.find(id);
+  if (it != map.global->nodes.end()) ToProto(it->second, map.global_stale(), out);
+}
 
 // The answer of Relocalize on the wire: the hypotheses with their point-level evidence.
 void RelocalizeAnswerToProto(const RelocalizeAnswer& answer, v1::RelocalizeResponse* out) {
@@ -497,8 +507,10 @@ grpc::ServerUnaryReactor* MapService::ListNodes(grpc::CallbackServerContext* con
     return Reject(context, Invalid("frame", "a radius query needs a frame"));
   }
   return Defer(context, executor_, [this, request = *request, response] {
-    absl::StatusOr<core::GraphMap> map = backend_->LoadMap(request.map_name(), false);
-    if (!map.ok()) return map.status();
+    absl::StatusOr<storage::StoredMap> stored =
+        backend_->LoadStoredMap(request.map_name(), request.include_scans());
+    if (!stored.ok()) return stored.status();
+    const core::GraphMap* map = &stored->graph;
     std::vector<core::NodeId> ids;
     if (request.frame() == -1) {
       ids = map->NodeIds();
@@ -512,7 +524,11 @@ grpc::ServerUnaryReactor* MapService::ListNodes(grpc::CallbackServerContext* con
       if (!found.ok()) return found.status();
       ids = std::move(*found);
     }
-    for (core::NodeId id : ids) ToProto(*map->FindNode(id), false, response->add_nodes());
+    for (core::NodeId id : ids) {
+      v1::Node* node = response->add_nodes();
+      ToProto(*map->FindNode(id), request.include_scans(), node);
+      AddGlobalPose(*stored, id, node);
+    }
     return absl::OkStatus();
   });
 }
@@ -526,15 +542,16 @@ grpc::ServerUnaryReactor* MapService::GetNode(grpc::CallbackServerContext* conte
   }
   if (request->node() < 0) return Reject(context, Invalid("node", "must be >= 0"));
   return Defer(context, executor_, [this, request = *request, response] {
-    absl::StatusOr<core::GraphMap> map =
-        backend_->LoadMap(request.map_name(), request.include_scan());
-    if (!map.ok()) return map.status();
-    const core::Node* node = map->FindNode(request.node());
+    absl::StatusOr<storage::StoredMap> stored =
+        backend_->LoadStoredMap(request.map_name(), request.include_scan());
+    if (!stored.ok()) return stored.status();
+    const core::Node* node = stored->graph.FindNode(request.node());
     if (node == nullptr) {
       return absl::NotFoundError(
           absl::StrCat("node ", request.node(), " is not in map '", request.map_name(), "'"));
     }
     ToProto(*node, request.include_scan(), response);
+    AddGlobalPose(*stored, node->id, response);
     return absl::OkStatus();
   });
 }
@@ -598,13 +615,14 @@ grpc::ServerWriteReactor<v1::MapChunk>* MapService::ExportMap(grpc::CallbackServ
   auto* writer = new ChunkWriter();
   const std::string name = request->name();
   auto work = [this, writer, name] {
-    absl::StatusOr<core::GraphMap> map = backend_->LoadMap(name, true);
+    absl::StatusOr<storage::StoredMap> map = backend_->LoadStoredMap(name, true);
     if (!map.ok()) {
       writer->Begin(map.status(), name);
       return;
     }
     v1::MapArchive archive;
-    ToProto(*map, &archive);
+    ToProto(map->graph, &archive);
+    GlobalPosesToProto(*map, &archive);
     absl::StatusOr<std::string> blob = EncodeMapArchive(archive);
     if (!blob.ok()) {
       writer->Begin(absl::InternalError(blob.status().message()), name);
@@ -624,6 +642,35 @@ grpc::ServerReadReactor<v1::MapChunk>* MapService::ImportMap(grpc::CallbackServe
     return new internal::FailedReader<v1::MapChunk>(s);
   }
   return new ImportReader(backend_, executor_, response);
+}
+
+grpc::ServerUnaryReactor* MapService::OptimizeMap(grpc::CallbackServerContext* context,
+                                                  const v1::OptimizeMapRequest* request,
+                                                  v1::OptimizeMapResponse* response) {
+  if (absl::Status s = Authorize(auth_, context, Access::kWrite); !s.ok()) return Reject(context, s);
+  if (absl::Status s = ValidateMapName(request->name(), "name"); !s.ok()) {
+    return Reject(context, s);
+  }
+  const absl::Time deadline = absl::FromChrono(context->deadline());
+  return Defer(context, executor_, [this, name = request->name(), deadline, response] {
+    absl::StatusOr<OptimizeSummary> summary = backend_->OptimizeMap(name, deadline);
+    if (!summary.ok()) return summary.status();
+    ToProto(summary->map, response->mutable_map());
+    const core::LoopClosureStats& s = summary->stats;
+    response->set_nodes(summary->nodes);
+    response->set_frames_before(summary->frames_before);
+    response->set_components_after(summary->components_after);
+    response->set_largest_component_nodes(summary->largest_component_nodes);
+    response->set_loop_candidates(s.candidates_within + s.candidates_across +
+                                  s.candidates_proximity);
+    response->set_loops_verified(s.matched);
+    response->set_loops_accepted(s.accepted);
+    response->set_loops_switched_off(s.switched_off);
+    response->set_optimization_rounds(s.rounds);
+    response->set_time_s(summary->time_s);
+    response->set_optimization_time_s(summary->optimization_time_s);
+    return absl::OkStatus();
+  });
 }
 
 // --- ScannerService ---

@@ -88,6 +88,11 @@ class MapService final : public panoloc::v1::MapService::CallbackService {
       const panoloc::v1::ExportMapRequest* request) override;
   grpc::ServerReadReactor<panoloc::v1::MapChunk>* ImportMap(
       grpc::CallbackServerContext* context, panoloc::v1::MapInfo* response) override;
+  // Runs on the executor like every heavy call (seconds on a map of a few hundred nodes); the
+  // call's deadline is handed to the backend, which stores nothing once it has passed.
+  grpc::ServerUnaryReactor* OptimizeMap(grpc::CallbackServerContext* context,
+                                        const panoloc::v1::OptimizeMapRequest* request,
+                                        panoloc::v1::OptimizeMapResponse* response) override;
 
  private:
   Backend* const backend_;

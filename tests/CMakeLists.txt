@@ -126,6 +126,7 @@ panoloc_add_test(server_test
 panoloc_add_test(client_test
   SOURCES
     client/map_archive_end_to_end_test.cc
+    client/global_map_end_to_end_test.cc
     client/map_render_end_to_end_test.cc
     client/map_svg_test.cc
     client/output_test.cc
@@ -135,6 +136,14 @@ panoloc_add_test(client_test
 )
 target_compile_definitions(client_test PRIVATE PANOLOC_CLI="$<TARGET_FILE:panoloc>")
 add_dependencies(client_test panoloc)
+
+# OptimizeMap over a real loopback server on a map made by a batch MAPPING job of the Intel
+# excerpt with its raw odometry (chained as panoloc-eval does, hence panoloc::tools).
+panoloc_add_test(optimize_map_test
+  SOURCES
+    server/optimize_map_end_to_end_test.cc
+  LIBS panoloc::server panoloc::client panoloc::tools
+)
 
 # The bounded load test of the service: 50 pose subscribers and 4 batch jobs for 30 s over a real
 # loopback server (also run under AddressSanitizer in CI), alone: its rate must not depend on what
