@@ -11,13 +11,15 @@
 // PANOLOC_SOURCE_DIR/../shared/data/radish/intel-corrected.log.gz, else the 60-scan excerpt in
 // tests/data (the label names the file used).
 //
-// BM_RelocalizeVerified/threads:T: one Relocalize call (segment extraction, loading the stored
-// map with its raw scans from SQLite, the signature pre-selection, the DP over 100 candidates,
-// point-level verification of the best 40 hypotheses, ranking), the search shared by T threads
-// (the server's --match_threads). Counters: p50_ms, p90_ms (per call, wall clock, as the client
-// sees it), confident_pct (answers flagged confident), nodes (of the map).
-// BM_LoadStoredMap: the part of a call that loads the map from SQLite (MapStore::LoadMap with the
-// raw scans), which a persistent place index would take out of every call.
+// BM_RelocalizeVerified/threads:T: one Relocalize call (segment extraction, the signature
+// pre-selection, the DP over 100 candidates, point-level verification of the best 40 hypotheses,
+// ranking), the search shared by T threads (the server's --match_threads). The server keeps the
+// stored map with its raw scans and its core::RelocalizationIndex (signatures, point indices)
+// while the map's revision stays the same, so only the first call of each server loads and
+// indexes it. Counters: p50_ms, p90_ms (per call, wall clock, as the client sees it),
+// confident_pct (answers flagged confident), nodes (of the map).
+// BM_LoadStoredMap: what the first call pays besides (MapStore::LoadMap with the raw scans),
+// which a persistent place index would also take out of the first call after a restart.
 
 #include <benchmark/benchmark.h>
 

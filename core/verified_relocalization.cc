@@ -277,9 +277,34 @@ VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const G
   return *std::move(result);
 }
 
+RelocalizationIndex::RelocalizationIndex(const GraphMap& map,
+                                         const VerifiedRelocalizationOptions& options) {
+  for (NodeId id : map.NodeIds()) {
+    const Node& node = *map.FindNode(id);
+    signatures_.emplace(id, ComputePlaceSignature(node.scan, options.relocalization.signature));
+    if (HasPoints(node)) points_.emplace(id, NodeIndex(node, options.verification.points));
+  }
+}
+
+const PlaceSignature* RelocalizationIndex::signature(NodeId id) const {
+  auto it = signatures_.find(id);
+  return it == signatures_.end() ? nullptr : &it->second;
+}
+
+const PointIndex* RelocalizationIndex::points(NodeId id) const {
+  auto it = points_.find(id);
+  return it == points_.end() ? nullptr : &it->second;
+}
+
 absl::StatusOr<VerifiedRelocalizationResult> RelocalizeVerified(
     const SegmentScan& scan, const GraphMap& map, const VerifiedRelocalizationOptions& options,
     const RelocalizationCheck& check) {
+  return RelocalizeVerified(scan, map, options, check, nullptr);
+}
+
+absl::StatusOr<VerifiedRelocalizationResult> RelocalizeVerified(
+    const SegmentScan& scan, const GraphMap& map, const VerifiedRelocalizationOptions& options,
+    const RelocalizationCheck& check, const RelocalizationIndex* index) {
   ABSL_RAW_CHECK(Validate(options).ok(), "invalid VerifiedRelocalizationOptions");
   VerifiedRelocalizationResult result;
   const std::vector<NodeId> ids = map.NodeIds();
@@ -298,9 +323,13 @@ absl::StatusOr<VerifiedRelocalizationResult> RelocalizeVerified(
     const Node& node = *map.FindNode(ids[k]);
     if (!HasPoints(node)) continue;
     if (options.prior.has_value() && node.frame != options.prior->frame) continue;
-    scored.emplace_back(
-        PlaceSignatureScore(query, ComputePlaceSignature(node.scan, ro.signature), ro.signature),
-        static_cast<int>(k));
+    const PlaceSignature* stored = index != nullptr ? index->signature(node.id) : nullptr;
+    const double score =
+        stored != nullptr
+            ? PlaceSignatureScore(query, *stored, ro.signature)
+            : PlaceSignatureScore(query, ComputePlaceSignature(node.scan, ro.signature),
+                                  ro.signature);
+    scored.emplace_back(score, static_cast<int>(k));
   }
   const size_t keep = options.max_candidates > 0 && !options.prior.has_value()
                           ? std::min(scored.size(), static_cast<size_t>(options.max_candidates))
@@ -369,9 +398,11 @@ absl::StatusOr<VerifiedRelocalizationResult> RelocalizeVerified(
   ForEachShared(to_verify.size(), threads, stop, [&](size_t t) {
     const size_t c = to_verify[t];
     const Node& node = *map.FindNode(ids[scored[c].second]);
-    const PointIndex node_index = NodeIndex(node, vo.points);
-    verified[t] = VerifyMatch(scan, node.scan, scan_index, node_index, chosen[c], std::nullopt, vo,
-                              matcher.localization);
+    const PointIndex* stored = index != nullptr ? index->points(node.id) : nullptr;
+    std::optional<PointIndex> made;
+    if (stored == nullptr) made.emplace(NodeIndex(node, vo.points));
+    verified[t] = VerifyMatch(scan, node.scan, scan_index, stored != nullptr ? *stored : *made,
+                              chosen[c], std::nullopt, vo, matcher.localization);
   });
   if (!stop.Check()) return stop.status();
   // Merged in candidate order, as one thread would have found them.

@@ -8,9 +8,11 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/container/flat_hash_map.h"
 #include "core/engine.h"
 #include "core/graph_map.h"
 #include "core/line_segment.h"
+#include "core/place_signature.h"
 #include "core/point_matcher.h"
 #include "core/verified_match.h"
 
@@ -152,6 +154,26 @@ VerifiedRelocalizationResult VerifyRelocalization(const SegmentScan& scan, const
 VerifiedRelocalizationResult RelocalizeVerified(const SegmentScan& scan, const GraphMap& map,
                                                 const VerifiedRelocalizationOptions& options);
 
+// What RelocalizeVerified computes of a map before it searches: every node's place signature
+// (the candidates' pre-selection) and, for the nodes with points (their scan's or their raw
+// scan's), their point index (verification). Built once for a map that answers many queries (a
+// server's stored map), it takes that work out of every query. Immutable after construction,
+// so it may be shared by concurrent searches; it must be used with the map it was built from
+// and options of the same signature and point options.
+class RelocalizationIndex {
+ public:
+  RelocalizationIndex(const GraphMap& map, const VerifiedRelocalizationOptions& options);
+
+  // Null for a node the index does not know or (point index) one without points.
+  const PlaceSignature* signature(NodeId id) const;
+  const PointIndex* points(NodeId id) const;
+  int size() const { return static_cast<int>(signatures_.size()); }
+
+ private:
+  absl::flat_hash_map<NodeId, PlaceSignature> signatures_;
+  absl::flat_hash_map<NodeId, PointIndex> points_;
+};
+
 // Asked before the search, before each candidate's DP and before each candidate's
 // verification (from the worker threads, so it must be thread-safe); a non-OK status stops the
 // search within one candidate's work and is returned. A client's deadline or cancellation.
@@ -164,6 +186,12 @@ using RelocalizationCheck = std::function<absl::Status()>;
 absl::StatusOr<VerifiedRelocalizationResult> RelocalizeVerified(
     const SegmentScan& scan, const GraphMap& map, const VerifiedRelocalizationOptions& options,
     const RelocalizationCheck& check);
+
+// The same with the map's signatures and point indices taken from `index` (may be null: computed
+// per call), the same answer.
+absl::StatusOr<VerifiedRelocalizationResult> RelocalizeVerified(
+    const SegmentScan& scan, const GraphMap& map, const VerifiedRelocalizationOptions& options,
+    const RelocalizationCheck& check, const RelocalizationIndex* index);
 
 }  // namespace panoloc::core
 

@@ -342,6 +342,7 @@ absl::StatusOr<RelocalizeAnswer> CoreBackend::Relocalize(const RelocalizeQuery& 
   } else {
     return absl::InvalidArgumentError("input: a scan or segments is required");
   }
+  const core::VerifiedRelocalizationOptions options = RelocalizationOptionsFor(segments, query);
   // LOCALIZE_ONLY never changes its stored map, so the engine's map is read from the store,
   // with the raw scans the engine does not load (the nodes' points for verification), and
   // without waiting for the engine.
@@ -350,32 +351,88 @@ absl::StatusOr<RelocalizeAnswer> CoreBackend::Relocalize(const RelocalizeQuery& 
     const BackendStatus published = GetStatus();
     if (published.mode == core::EngineMode::kLocalizeOnly) stored_name = published.map_name;
   }
-  core::GraphMap map;
   if (stored_name.empty()) {
-    absl::MutexLock lock(&engine_mu_);
-    if (engine_.has_value()) map = engine_->engine.map();
-  } else {
-    // The store's lock only: a relocalization in a stored map never waits for the engine.
-    absl::MutexLock lock(&store_mu_);
-    absl::StatusOr<storage::MapId> id = store_->FindMap(stored_name);
-    if (!id.ok()) return id.status();
-    storage::LoadOptions load;
-    load.raw_scans = true;  // the nodes' points, for verification
-    absl::StatusOr<core::GraphMap> loaded = store_->LoadMap(*id, load);
-    if (!loaded.ok()) return loaded.status();
-    map = std::move(*loaded);
+    core::GraphMap map;
+    {
+      absl::MutexLock lock(&engine_mu_);
+      if (engine_.has_value()) map = engine_->engine.map();
+    }
+    if (map.empty()) return absl::FailedPreconditionError("the engine's map has no nodes yet");
+    return RelocalizeIn(map, nullptr, segments, options, query);
   }
-  if (map.empty()) {
-    return absl::FailedPreconditionError(
-        stored_name.empty() ? "the engine's map has no nodes yet"
-                            : absl::StrCat("map '", stored_name, "' has no nodes"));
-  }
-  return RelocalizeIn(map, segments, query);
+  absl::StatusOr<std::shared_ptr<const PreparedMap>> prepared =
+      PrepareStoredMap(stored_name, options, segments.sensor);
+  if (!prepared.ok()) return prepared.status();
+  return RelocalizeIn((*prepared)->map, (*prepared)->index.get(), segments, options, query);
 }
 
-absl::StatusOr<RelocalizeAnswer> CoreBackend::RelocalizeIn(const core::GraphMap& map,
-                                                          const core::SegmentScan& segments,
-                                                          const RelocalizeQuery& query) const {
+absl::StatusOr<std::shared_ptr<const CoreBackend::PreparedMap>> CoreBackend::PrepareStoredMap(
+    const std::string& name, const core::VerifiedRelocalizationOptions& options,
+    const core::SensorInfo& sensor) {
+  // The index depends on the options, which depend on the query's sensor.
+  const std::string sensor_key =
+      absl::StrFormat("%a %a %a %a", sensor.field_of_view_rad, sensor.angular_resolution_rad,
+                      sensor.min_range_m, sensor.max_range_m);
+  auto prepared = std::make_shared<PreparedMap>();
+  {
+    // The store's lock only: a relocalization in a stored map never waits for the engine.
+    absl::MutexLock lock(&store_mu_);
+    absl::StatusOr<storage::MapInfo> info = InfoOf(name);
+    if (!info.ok()) return info.status();
+    if (info->num_nodes == 0) {
+      return absl::FailedPreconditionError(absl::StrCat("map '", name, "' has no nodes"));
+    }
+    prepared->info = *info;
+    prepared->sensor_key = sensor_key;
+    {
+      absl::MutexLock cache_lock(&prepared_mu_);
+      auto it = prepared_maps_.find(name);
+      if (it != prepared_maps_.end() && it->second->info.id == info->id &&
+          it->second->info.revision == info->revision &&
+          it->second->info.created_unix_s == info->created_unix_s &&
+          it->second->sensor_key == sensor_key) {
+        return it->second;
+      }
+    }
+    storage::LoadOptions load;
+    load.raw_scans = true;  // the nodes' points, for verification
+    absl::StatusOr<core::GraphMap> loaded = store_->LoadMap(info->id, load);
+    if (!loaded.ok()) return loaded.status();
+    prepared->map = std::move(*loaded);
+  }
+  if (prepared->map.empty()) {
+    return absl::FailedPreconditionError(absl::StrCat("map '", name, "' has no nodes"));
+  }
+  // Signatures and point indices once per revision, outside every lock.
+  prepared->index = std::make_unique<core::RelocalizationIndex>(prepared->map, options);
+  absl::MutexLock cache_lock(&prepared_mu_);
+  if (prepared_maps_.size() >= kMaxPreparedMaps && !prepared_maps_.contains(name)) {
+    prepared_maps_.erase(prepared_maps_.begin());
+  }
+  prepared_maps_[name] = prepared;
+  return prepared;
+}
+
+core::VerifiedRelocalizationOptions CoreBackend::RelocalizationOptionsFor(
+    const core::SegmentScan& segments, const RelocalizeQuery& query) const {
+  core::VerifiedRelocalizationOptions options;
+  options.relocalization = options_.relocalization;
+  options.verification = options_.engine.verification;
+  if (options_.adapt_to_sensor && !segments.sensor.IsPanoramic()) {
+    // The options the confidence was calibrated with (a 180 degree SICK), the server's threads.
+    options = core::VerifiedRelocalizationOptionsForSensor(segments.sensor);
+    options.relocalization.matcher.num_threads = options_.relocalization.matcher.num_threads;
+  }
+  options.max_hypotheses = std::max(1, query.max_hypotheses);
+  options.relocalization.max_hypotheses = options.max_hypotheses;
+  if (query.prior.has_value()) options.prior = query.prior;
+  return options;
+}
+
+absl::StatusOr<RelocalizeAnswer> CoreBackend::RelocalizeIn(
+    const core::GraphMap& map, const core::RelocalizationIndex* index,
+    const core::SegmentScan& segments, const core::VerifiedRelocalizationOptions& options,
+    const RelocalizeQuery& query) const {
   RelocalizeAnswer answer;
   answer.num_segments = segments.size();
   answer.result.map_nodes = map.num_nodes();
@@ -394,18 +451,6 @@ absl::StatusOr<RelocalizeAnswer> CoreBackend::RelocalizeIn(const core::GraphMap&
       ++nodes_with_points;
     }
   }
-  core::VerifiedRelocalizationOptions options;
-  options.relocalization = options_.relocalization;
-  options.verification = options_.engine.verification;
-  if (options_.adapt_to_sensor && !segments.sensor.IsPanoramic()) {
-    // The options the confidence was calibrated with (a 180 degree SICK), the server's threads.
-    options = core::VerifiedRelocalizationOptionsForSensor(segments.sensor);
-    options.relocalization.matcher.num_threads = options_.relocalization.matcher.num_threads;
-  }
-  options.max_hypotheses = std::max(1, query.max_hypotheses);
-  options.relocalization.max_hypotheses = options.max_hypotheses;
-  if (query.prior.has_value()) options.prior = query.prior;
-
   if (segments.points.empty() || nodes_with_points == 0) {
     // Nothing to verify with: the segment matcher's hypotheses, never confident.
     core::RelocalizationOptions dp = options.relocalization;
@@ -431,7 +476,7 @@ absl::StatusOr<RelocalizeAnswer> CoreBackend::RelocalizeIn(const core::GraphMap&
     return answer;
   }
   absl::StatusOr<core::VerifiedRelocalizationResult> result =
-      core::RelocalizeVerified(segments, map, options, query.check);
+      core::RelocalizeVerified(segments, map, options, query.check, index);
   if (!result.ok()) return result.status();
   answer.result = *std::move(result);
   answer.verified = true;

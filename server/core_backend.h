@@ -3,6 +3,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -109,9 +110,31 @@ class CoreBackend final : public Backend {
     bool sensor_checked = false;  // the options were checked against the scanner's sensor
   };
   // options_.engine for `mode`, adapted to `sensor` (see CoreBackendOptions::adapt_to_sensor).
-  // Relocalize's search in a loaded, non-empty map.
+  // A stored map as Relocalize searches it: loaded with its raw scans, and its signatures and
+  // point indices (core::RelocalizationIndex) for the options of one sensor. Kept for the
+  // revision it was loaded at (storage::MapInfo::revision, id and creation time), so that
+  // queries against an unchanged map neither read SQLite again nor recompute the index.
+  struct PreparedMap {
+    storage::MapInfo info;
+    std::string sensor_key;
+    core::GraphMap map;
+    std::unique_ptr<core::RelocalizationIndex> index;
+  };
+  static constexpr size_t kMaxPreparedMaps = 4;
+  // The prepared map `name` for `options` (those of `sensor`): the cached one when the stored
+  // map did not change, else loaded (under the store's lock) and indexed (under none).
+  // NotFound for an unknown map, FailedPrecondition for an empty one.
+  absl::StatusOr<std::shared_ptr<const PreparedMap>> PrepareStoredMap(
+      const std::string& name, const core::VerifiedRelocalizationOptions& options,
+      const core::SensorInfo& sensor) ABSL_LOCKS_EXCLUDED(store_mu_, prepared_mu_);
+  // Relocalize's options for a query scan.
+  core::VerifiedRelocalizationOptions RelocalizationOptionsFor(const core::SegmentScan& segments,
+                                                               const RelocalizeQuery& query) const;
+  // Relocalize's search in a loaded, non-empty map (`index` may be null).
   absl::StatusOr<RelocalizeAnswer> RelocalizeIn(const core::GraphMap& map,
+                                                const core::RelocalizationIndex* index,
                                                 const core::SegmentScan& segments,
+                                                const core::VerifiedRelocalizationOptions& options,
                                                 const RelocalizeQuery& query) const;
   core::EngineOptions EngineOptionsFor(core::EngineMode mode,
                                        const core::SensorInfo* sensor) const;
@@ -137,6 +160,10 @@ class CoreBackend final : public Backend {
   absl::Mutex store_mu_;
   std::unique_ptr<storage::MapStore> store_ ABSL_GUARDED_BY(store_mu_);
 
+  // Relocalize's prepared stored maps by name (a leaf lock, held only to look up or replace).
+  absl::Mutex prepared_mu_;
+  std::map<std::string, std::shared_ptr<const PreparedMap>> prepared_maps_
+      ABSL_GUARDED_BY(prepared_mu_);
   mutable absl::Mutex engine_mu_;
   std::optional<EngineState> engine_ ABSL_GUARDED_BY(engine_mu_);
 

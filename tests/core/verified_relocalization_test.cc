@@ -237,15 +237,21 @@ TEST(VerifiedRelocalizationTest, ACheckThatFailsStopsTheSearch) {
       absl::StatusCode::kCancelled);
 }
 
-// Threads share the candidates out without changing the answer.
-TEST(VerifiedRelocalizationTest, TheAnswerDoesNotDependOnTheThreads) {
+// Threads share the candidates out, and an index built beforehand replaces the per-query
+// signatures and point indices, without changing the answer.
+TEST(VerifiedRelocalizationTest, TheAnswerDoesNotDependOnTheThreadsOrTheIndex) {
   const testing::RelocalizationCase& c = IntelExcerpt();
   VerifiedRelocalizationOptions one = OptionsFor(SickMappingOptions());
   VerifiedRelocalizationOptions two = one;
   two.relocalization.matcher.num_threads = 2;
+  const RelocalizationIndex index(c.map, one);
+  EXPECT_EQ(index.size(), c.map.num_nodes());
   for (size_t k = 0; k < c.queries.size(); k += 5) {
     const VerifiedRelocalizationResult a = RelocalizeVerified(c.queries[k], c.map, one);
-    const VerifiedRelocalizationResult b = RelocalizeVerified(c.queries[k], c.map, two);
+    absl::StatusOr<VerifiedRelocalizationResult> indexed =
+        RelocalizeVerified(c.queries[k], c.map, two, RelocalizationCheck(), &index);
+    ASSERT_TRUE(indexed.ok()) << indexed.status();
+    const VerifiedRelocalizationResult& b = *indexed;
     ASSERT_EQ(a.hypotheses.size(), b.hypotheses.size()) << k;
     for (size_t i = 0; i < a.hypotheses.size(); ++i) {
       EXPECT_EQ(a.hypotheses[i].hypothesis.node, b.hypotheses[i].hypothesis.node);

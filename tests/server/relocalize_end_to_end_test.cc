@@ -324,6 +324,26 @@ TEST_F(RelocalizeEndToEndTest, ADeadlineTooShortIsDeadlineExceeded) {
   EXPECT_GT(r->hypotheses_size(), 0);
 }
 
+// Queries against an unchanged stored map reuse what was loaded and indexed; a map deleted and
+// stored again under the same name is loaded again.
+TEST_F(RelocalizeEndToEndTest, AMapStoredAgainIsLoadedAgain) {
+  const ExcerptMap& excerpt = IntelExcerpt();
+  for (int i = 0; i < 2; ++i) {
+    absl::StatusOr<v1::RelocalizeResponse> r = client().Relocalize(Request(excerpt.queries[0]));
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ(r->map_nodes(), excerpt.map.num_nodes());
+  }
+  ASSERT_TRUE(client().DeleteMap(kMap).ok());
+  core::GraphMap one;
+  core::Node first = *excerpt.map.FindNode(excerpt.map.NodeIds().front());
+  ASSERT_TRUE(one.AddInitialNode(first).ok());
+  ASSERT_TRUE(backend_->ImportMap(kMap, one).ok());
+  absl::StatusOr<v1::RelocalizeResponse> r = client().Relocalize(Request(excerpt.queries[0]));
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->map_nodes(), 1);
+  for (const v1::Hypothesis& h : r->hypotheses()) EXPECT_EQ(h.node(), 0);
+}
+
 // The backend itself: a check that fails (the deadline passed) stops the search with its status.
 TEST_F(RelocalizeEndToEndTest, TheBackendStopsWhenTheCheckFails) {
   RelocalizeQuery query;
