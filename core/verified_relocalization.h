@@ -6,9 +6,9 @@
 #include <optional>
 #include <vector>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "absl/container/flat_hash_map.h"
 #include "core/engine.h"
 #include "core/graph_map.h"
 #include "core/line_segment.h"

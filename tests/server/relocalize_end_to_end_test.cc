@@ -344,6 +344,39 @@ TEST_F(RelocalizeEndToEndTest, AMapStoredAgainIsLoadedAgain) {
   for (const v1::Hypothesis& h : r->hypotheses()) EXPECT_EQ(h.node(), 0);
 }
 
+// A place the map holds twice (the same scan as the first node of two frames, a twin the map
+// cannot tell apart): both poses come back, the answer is ambiguous and not confident.
+TEST_F(RelocalizeEndToEndTest, ATwinPlaceReturnsBothPosesFlaggedAmbiguous) {
+  const ExcerptMap& excerpt = IntelExcerpt();
+  const core::Node* source = nullptr;
+  for (core::NodeId id : excerpt.map.NodeIds()) {
+    const core::Node* node = excerpt.map.FindNode(id);
+    if (node->raw_scan.has_value() && node->scan.size() >= 5) {
+      source = node;
+      break;
+    }
+  }
+  ASSERT_NE(source, nullptr);
+  core::GraphMap twins;
+  core::Node copy = *source;
+  copy.id = core::kNoNode;
+  ASSERT_TRUE(twins.AddInitialNode(copy).ok());
+  ASSERT_TRUE(twins.AddInitialNode(copy).ok());
+  ASSERT_TRUE(backend_->ImportMap("twins", twins).ok());
+  absl::StatusOr<v1::RelocalizeResponse> r =
+      client().Relocalize(Request(*source->raw_scan, "twins"));
+  ASSERT_TRUE(r.ok()) << r.status();
+  ASSERT_GE(r->hypotheses_size(), 2) << r->DebugString();
+  EXPECT_NE(r->hypotheses(0).frame(), r->hypotheses(1).frame());
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_NEAR(r->hypotheses(i).pose().x_m(), 0.0, 0.05);
+    EXPECT_NEAR(r->hypotheses(i).pose().y_m(), 0.0, 0.05);
+  }
+  EXPECT_TRUE(r->ambiguous());
+  EXPECT_FALSE(r->confident());
+  EXPECT_THAT(r->reason(), HasSubstr("ambiguous"));
+}
+
 // The backend itself: a check that fails (the deadline passed) stops the search with its status.
 TEST_F(RelocalizeEndToEndTest, TheBackendStopsWhenTheCheckFails) {
   RelocalizeQuery query;
