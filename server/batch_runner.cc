@@ -1,5 +1,6 @@
 #include "server/batch_runner.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <optional>
 #include <utility>
@@ -11,6 +12,12 @@ namespace panoloc::server {
 namespace {
 
 double NowUnix() { return absl::ToDoubleSeconds(absl::Now() - absl::UnixEpoch()); }
+
+const absl::Status& StatusOf(const absl::Status& status) { return status; }
+template <typename T>
+const absl::Status& StatusOf(const absl::StatusOr<T>& result) {
+  return result.status();
+}
 
 storage::JobResult ToResult(int64_t seq, double stamp_s, const core::PoseEstimate& e) {
   storage::JobResult r;
@@ -40,6 +47,10 @@ absl::StatusOr<std::unique_ptr<BatchRunner>> BatchRunner::Create(BatchRunnerOpti
   if (options.idle_poll <= absl::ZeroDuration()) {
     return absl::InvalidArgumentError("idle_poll: must be > 0");
   }
+  if (options.busy_retry < absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("busy_retry: must be >= 0");
+  }
+  if (absl::Status s = storage::Validate(options.database); !s.ok()) return s;
   if (absl::StatusOr<core::Engine> probe = core::Engine::Create(options.engine); !probe.ok()) {
     return probe.status();
   }
@@ -151,9 +162,26 @@ void BatchRunner::Notify() {
   for (const auto& [id, callback] : watchers_) callback();
 }
 
+template <typename Result>
+Result BatchRunner::RetryWhileBusy(const std::function<Result()>& write) {
+  const absl::Time give_up = absl::Now() + options_.busy_retry;
+  absl::Duration pause = absl::Milliseconds(10);
+  while (true) {
+    Result result = write();
+    const absl::Status& status = StatusOf(result);
+    // Unavailable is SQLITE_BUSY / SQLITE_LOCKED (storage/sqlite.h); the transaction was rolled
+    // back, so the write can be made again.
+    if (status.code() != absl::StatusCode::kUnavailable || absl::Now() >= give_up) return result;
+    absl::MutexLock lock(&work_mu_);
+    auto stopping = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(work_mu_) { return stopping_; };
+    if (work_mu_.AwaitWithTimeout(absl::Condition(&stopping), pause)) return result;
+    pause = std::min(2 * pause, absl::Seconds(1));
+  }
+}
+
 void BatchRunner::Work() {
   absl::StatusOr<std::unique_ptr<storage::JobStore>> store =
-      storage::JobStore::Open(options_.db_path);
+      storage::JobStore::Open(options_.db_path, options_.database);
   if (!store.ok()) {
     std::fprintf(stderr, "panoloc batch: worker cannot open %s: %s\n", options_.db_path.c_str(),
                  std::string(store.status().message()).c_str());
@@ -206,7 +234,9 @@ void BatchRunner::RunJob(storage::JobStore& store, const storage::JobInfo& job) 
   } else if (cancelled) {
     end = storage::JobState::kCancelled;
   }
-  if (absl::Status s = store.FinishJob(job.id, end, error, NowUnix()); !s.ok()) {
+  if (absl::Status s = RetryWhileBusy<absl::Status>(
+          [&] { return store.FinishJob(job.id, end, error, NowUnix()); });
+      !s.ok()) {
     std::fprintf(stderr, "panoloc batch: ending job %lld: %s\n", static_cast<long long>(job.id),
                  std::string(s.message()).c_str());
   }
@@ -234,7 +264,7 @@ absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::J
   std::vector<core::NodeId> loaded_nodes;
   if (!job.spec.map_name.empty()) {
     absl::StatusOr<std::unique_ptr<storage::MapStore>> opened =
-        storage::MapStore::Open(options_.db_path);
+        storage::MapStore::Open(options_.db_path, storage::MapStoreOptions{options_.database});
     if (!opened.ok()) return opened.status();
     maps = std::move(*opened);
     absl::StatusOr<storage::MapId> id = job.spec.mode == core::EngineMode::kMapping
@@ -280,7 +310,8 @@ absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::J
       results.push_back(ToResult(seq, s.scan.stamp_s(), *estimate));
       ++seq;
     }
-    absl::StatusOr<bool> cancel = store.AppendResults(job.id, results);
+    absl::StatusOr<bool> cancel = RetryWhileBusy<absl::StatusOr<bool>>(
+        [&] { return store.AppendResults(job.id, results); });
     if (!cancel.ok()) return cancel.status();
     Notify();
     if (*cancel) {
@@ -302,16 +333,13 @@ absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::J
     // separate save and FinishJob, the job stayed RUNNING and its re-run continued the map it
     // had already saved, 31 -> 51 nodes). Killed before the commit, neither is stored and the
     // re-run starts from the map as it was.
-    if (absl::Status s = maps->SaveMapAndThen(
-            map_id, engine->map(),
-            [&](storage::Database& db) {
-              if (options_.after_map_written_for_testing) {
-                options_.after_map_written_for_testing(job.id);
-              }
-              return storage::JobStore::FinishJobIn(db, job.id, storage::JobState::kDone, "",
-                                                    NowUnix());
-            });
-        !s.ok()) {
+    auto save = [&] {
+      return maps->SaveMapAndThen(map_id, engine->map(), [&](storage::Database& db) {
+        if (options_.after_map_written_for_testing) options_.after_map_written_for_testing(job.id);
+        return storage::JobStore::FinishJobIn(db, job.id, storage::JobState::kDone, "", NowUnix());
+      });
+    };
+    if (absl::Status s = RetryWhileBusy<absl::Status>(save); !s.ok()) {
       return s;
     }
     *finished = true;

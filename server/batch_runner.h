@@ -36,6 +36,15 @@ struct BatchRunnerOptions {
   int64_t max_scans_per_job = 200000;
   // How often an idle worker looks for jobs queued by another process, > 0.
   absl::Duration idle_poll = absl::Seconds(1);
+  // The workers' SQLite connections (busy_timeout_ms: how long one statement waits for another
+  // connection's write lock).
+  storage::DatabaseOptions database;
+  // How long a running job keeps retrying a write (results, its end, its map) that found the
+  // database locked beyond the busy timeout before the job fails, >= 0. Another connection may
+  // hold the write lock for longer: the insert of a 200,000-scan job being submitted took more
+  // than the 5 s timeout and failed the running job with "database is locked" (issue 18,
+  // item 7d). The retry stops when the runner stops.
+  absl::Duration busy_retry = absl::Minutes(10);
   // Tests only: called inside the transaction that stores a MAPPING job's map and ends the job,
   // after the map is written and before the job is marked done (a crash test kills the
   // process there).
@@ -86,6 +95,10 @@ class BatchRunner {
  private:
   BatchRunner(BatchRunnerOptions options, std::unique_ptr<storage::JobStore> store);
   void Work();
+  // `write` again while it fails with Unavailable (the database locked), for at most
+  // options_.busy_retry and until Stop; its last result.
+  template <typename Result>
+  Result RetryWhileBusy(const std::function<Result()>& write);
   // Runs one claimed job to its end, or until Stop.
   void RunJob(storage::JobStore& store, const storage::JobInfo& job);
   // *finished: the job was ended with its map (MAPPING into a stored map), in one transaction.

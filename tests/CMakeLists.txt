@@ -107,6 +107,7 @@ panoloc_add_test(scenario_test
 # The gRPC service: handler tests against a fake backend and end-to-end tests over loopback.
 panoloc_add_test(server_test
   SOURCES
+    server/batch_busy_test.cc
     server/batch_crash_test.cc
     server/batch_end_to_end_test.cc
     server/conversions_test.cc
