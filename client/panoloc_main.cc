@@ -396,10 +396,17 @@ int Relocalize(Client& client) {
 }
 
 void PrintNode(const v1::Node& n) {
-  std::printf("node %lld frame %lld x=%.3f y=%.3f th=%.2f deg segments=%d stamp=%.3f\n",
+  std::printf("node %lld frame %lld x=%.3f y=%.3f th=%.2f deg segments=%d stamp=%.3f",
               static_cast<long long>(n.id()), static_cast<long long>(n.frame()), n.pose().x_m(),
               n.pose().y_m(), n.pose().theta_rad() * 180.0 / M_PI, n.num_segments(),
               Seconds(n.stamp()));
+  if (n.has_global_pose()) {
+    std::printf(" component %lld gx=%.4f gy=%.4f gth=%.3f deg%s",
+                static_cast<long long>(n.component()), n.global_pose().x_m(),
+                n.global_pose().y_m(), n.global_pose().theta_rad() * 180.0 / M_PI,
+                n.global_pose_stale() ? " (stale)" : "");
+  }
+  std::printf("\n");
 }
 
 void PrintEdge(const v1::Edge& e) {

@@ -42,17 +42,18 @@ double Stamp(const google::protobuf::Timestamp& t) { return t.seconds() + 1e-9 *
 core::Pose2 FromProto(const v1::Pose2D& p) { return core::Pose2(p.x_m(), p.y_m(), p.theta_rad()); }
 
 // Bounds of the all-pairs errors of the optimised excerpt against the log's reference. Measured
-// (Release, 2026-12-23): 351 pairs, mean 74.8 cm, max 200.4 cm, mean 2.84 deg, the figures of
-// panoloc-eval map --odometry raw on the same excerpt to the digit (the same pass with the same
-// preset): within each of the two frames MAPPING leaves the pairs are within 14 cm on average,
-// and the measured link that joins them is off by about a metre, which the two verified loops
-// do not correct. The bounds sit about a third above the measured figures, so that they catch
-// a service path that loses what the pass gives (a wrong frame placement is metres and tens of
-// degrees, as the laser-only run's unjoined frames would score); they are to be tightened as
-// the loop-closure pass improves.
-constexpr double kMeanTranslationBoundM = 1.0;
-constexpr double kMaxTranslationBoundM = 2.6;
-constexpr double kMeanRotationBoundRad = 4.0 * M_PI / 180.0;
+// (Release, 2026-12-23, with the loop-closure pass of commit 6d77c1b): 351 pairs, mean 55.0 cm,
+// max 142.0 cm, mean 0.74 deg (74.8 cm, 200.4 cm, 2.84 deg before that commit, the figures of
+// panoloc-eval map --odometry raw on the same excerpt to the digit). Within each of the two
+// frames MAPPING leaves, the pairs were within 14 cm on average; the measured link that joins
+// them is off by about a metre, which the two verified loops do not fully correct. The bounds
+// sit about a third above the measured figures: they catch a service path that loses what the
+// pass gives (a wrong placement of a frame is metres and tens of degrees), while the exact
+// check against an in-process CloseLoops below pins the plumbing. To be tightened as the pass
+// improves (the lead engineer is changing it).
+constexpr double kMeanTranslationBoundM = 0.75;
+constexpr double kMaxTranslationBoundM = 2.0;
+constexpr double kMeanRotationBoundRad = 1.5 * M_PI / 180.0;
 
 double AngleError(double a) { return std::abs(std::remainder(a, 2.0 * M_PI)); }
 
