@@ -18,6 +18,7 @@
 #include "core/pose2.h"
 #include "hw/carmen_log.h"
 #include "server/batch_runner.h"
+#include "server/conversions.h"
 #include "server/core_backend.h"
 #include "storage/map_store.h"
 #include "tools/eval_pairs.h"
@@ -252,6 +253,39 @@ TEST(OptimizeMapEndToEndTest, GlobalPosesOfABatchMapAgreeWithTheReference) {
     EXPECT_EQ((*copies)[i].global_pose().x_m(), (*nodes)[i].global_pose().x_m());
     EXPECT_EQ((*copies)[i].global_pose().theta_rad(), (*nodes)[i].global_pose().theta_rad());
     EXPECT_EQ((*copies)[i].component(), (*nodes)[i].component());
+  }
+
+  // An archive in which one node lost its global pose (a half-optimised map) is refused,
+  // naming the node, and nothing is imported; one with a non-finite global pose likewise.
+  absl::StatusOr<v1::MapArchive> archive = DecodeMapArchive(exported->data);
+  ASSERT_TRUE(archive.ok()) << archive.status();
+  for (int variant = 0; variant < 2; ++variant) {
+    v1::MapArchive damaged = *archive;
+    if (variant == 0) {
+      damaged.mutable_nodes(3)->clear_global_pose();
+    } else {
+      damaged.mutable_nodes(3)->mutable_global_pose()->set_x_m(std::nan(""));
+    }
+    absl::StatusOr<std::string> blob = EncodeMapArchive(damaged);
+    ASSERT_TRUE(blob.ok()) << blob.status();
+    client::ExportedMap bad = *exported;
+    bad.data = *blob;
+    absl::Status refused = f.client().ImportMap("half", bad).status();
+    EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument) << refused;
+    EXPECT_NE(refused.message().find("nodes[3].global_pose"), std::string::npos) << refused;
+    EXPECT_EQ(f.client().GetMap("half").status().code(), absl::StatusCode::kNotFound);
+  }
+  // Without any global pose it imports as a map without them.
+  {
+    v1::MapArchive plain = *archive;
+    for (v1::Node& n : *plain.mutable_nodes()) n.clear_global_pose();
+    absl::StatusOr<std::string> blob = EncodeMapArchive(plain);
+    ASSERT_TRUE(blob.ok()) << blob.status();
+    client::ExportedMap bare = *exported;
+    bare.data = *blob;
+    absl::StatusOr<v1::MapInfo> info = f.client().ImportMap("plain", bare);
+    ASSERT_TRUE(info.ok()) << info.status();
+    EXPECT_FALSE(info->has_global_poses());
   }
 
   // A map changed after the optimisation: its global poses are flagged stale, and the nodes
