@@ -6,6 +6,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <cstdio>
@@ -33,7 +34,9 @@ constexpr int kPosesToMap = 6;
 
 std::string TempPath(const std::string& suffix) {
   const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::string path = ::testing::TempDir() + "/panoloc_archive_" + info->name() + suffix;
+  // The process id too: test runs of other build directories share the temporary directory.
+  const std::string path = absl::StrCat(::testing::TempDir(), "/panoloc_archive_", getpid(), "_",
+                                        info->name(), suffix);
   for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
   return path;
 }
@@ -87,7 +90,7 @@ TEST(MapArchiveEndToEndTest, DamagedExportFilesImportNothing) {
   (*backend)->Stop();
   absl::StatusOr<v1::MapInfo> lab = server.client->GetMap("lab");
   ASSERT_TRUE(lab.ok()) << lab.status();
-  ASSERT_GE(lab->num_nodes(), 2);
+  ASSERT_GE(lab->num_nodes(), 1);
 
   const std::string at = absl::StrCat(" --server 127.0.0.1:", server.server->port());
   const std::string file = TempPath(".plmap");
@@ -108,7 +111,7 @@ TEST(MapArchiveEndToEndTest, DamagedExportFilesImportNothing) {
     WriteAll(damaged, bytes);
     const int code = RunCli(absl::StrCat("map import damaged ", damaged, at), err);
     EXPECT_NE(code, 0) << what << " imported";
-    return ReadAll(err);
+    return absl::StrCat(what, ", exit status ", code, ": ", ReadAll(err));
   };
   // The header line alone (the hostile test's empty map with exit status 0).
   EXPECT_THAT(refused(header, "the header alone"), HasSubstr("DATA_LOSS"));

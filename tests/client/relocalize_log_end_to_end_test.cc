@@ -6,6 +6,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -32,7 +33,9 @@ using ::testing::HasSubstr;
 
 std::string TempPath(const std::string& suffix) {
   const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::string path = ::testing::TempDir() + "/panoloc_reloc_log_" + info->name() + suffix;
+  // The process id too: test runs of other build directories share the temporary directory.
+  const std::string path = absl::StrCat(::testing::TempDir(), "/panoloc_reloc_log_", getpid(), "_",
+                                        info->name(), suffix);
   for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
   return path;
 }

@@ -5,6 +5,8 @@
 // Real SQLite file; the lock is held by a plain connection, with a short busy timeout so that the
 // test holds it for ten timeouts in one second.
 
+#include <unistd.h>
+
 #include <chrono>
 #include <cstdio>
 #include <memory>
@@ -29,7 +31,9 @@ constexpr int kCopies = 20;  // 1200 scans: a job that is still running when the
 
 std::string TempDb() {
   const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::string path = ::testing::TempDir() + "/panoloc_batch_busy_" + info->name() + ".db";
+  // The process id too: test runs of other build directories share the temporary directory.
+  const std::string path = absl::StrCat(::testing::TempDir(), "/panoloc_batch_busy_", getpid(), "_",
+                                        info->name(), ".db");
   for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
   return path;
 }

@@ -6,9 +6,11 @@
 // the map an uninterrupted run gives, on a real SQLite file.
 
 #include <signal.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <memory>
 #include <string>
 #include <thread>
@@ -16,6 +18,7 @@
 
 #include <gtest/gtest.h>
 
+#include "absl/strings/str_cat.h"
 #include "hw/carmen_log.h"
 #include "server/batch_runner.h"
 #include "storage/job_store.h"
@@ -27,10 +30,18 @@ namespace {
 const std::string kExcerpt = std::string(PANOLOC_SOURCE_DIR) + "/tests/data/intel-excerpt.log.gz";
 constexpr char kMap[] = "intel";
 
+// Unique to the test process (test runs of other build directories share the temporary
+// directory); the death-test child, a new process started by this one, inherits the prefix
+// through the environment and so uses the parent's files.
 std::string TempDb(const std::string& suffix) {
-  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::string path =
-      ::testing::TempDir() + "/panoloc_batch_crash_" + info->name() + suffix + ".db";
+  constexpr char kPrefix[] = "PANOLOC_BATCH_CRASH_TEST_PREFIX";
+  if (std::getenv(kPrefix) == nullptr) {
+    const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    const std::string prefix = absl::StrCat(::testing::TempDir(), "/panoloc_batch_crash_",
+                                            getpid(), "_", info->name());
+    setenv(kPrefix, prefix.c_str(), 1);
+  }
+  const std::string path = absl::StrCat(std::getenv(kPrefix), suffix, ".db");
   for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
   return path;
 }

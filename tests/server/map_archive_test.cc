@@ -2,6 +2,8 @@
 // 102 of 120 single-byte flips of an export imported silently, a cut at a message boundary
 // imported a partial map and a header-only file imported an empty map).
 
+#include <unistd.h>
+
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -11,6 +13,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "absl/strings/str_cat.h"
 #include "core/segment_extractor.h"
 #include "server/conversions.h"
 #include "server/core_backend.h"
@@ -171,7 +174,9 @@ TEST(MapArchiveTest, CutsAtMessageBoundariesAreDataLoss) {
 
 std::string TempDb() {
   const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::string path = ::testing::TempDir() + "/panoloc_archive_" + info->name() + ".db";
+  // The process id too: test runs of other build directories share the temporary directory.
+  const std::string path = absl::StrCat(::testing::TempDir(), "/panoloc_archive_", getpid(), "_",
+                                        info->name(), ".db");
   for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
   return path;
 }
