@@ -39,3 +39,11 @@ target_link_libraries(relocalize_bench PRIVATE panoloc::server panoloc::client p
   benchmark::benchmark)
 target_compile_definitions(relocalize_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 panoloc_set_warnings(relocalize_bench)
+
+# OptimizeMap and ListNodes with the scans over a real loopback server on the map of a MAPPING
+# job of the Intel log with its raw odometry (issue 15; about 1 min with the full log).
+add_executable(optimize_map_bench optimize_map_bench.cc)
+target_link_libraries(optimize_map_bench PRIVATE panoloc::server panoloc::client panoloc::tools
+  benchmark::benchmark)
+target_compile_definitions(optimize_map_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+panoloc_set_warnings(optimize_map_bench)
