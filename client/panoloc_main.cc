@@ -438,7 +438,7 @@ void PrintMap(const v1::MapInfo& m) {
 // map render: every node (with its scan for --scans) and edge of the stored map, as SVG.
 int RenderMap(Client& client, const std::string& name) {
   const std::string out_path = absl::GetFlag(FLAGS_out);
-  if (out_path.empty()) return Usage("map render NAME --out FILE.svg [--scans]");
+  if (out_path.empty()) return Usage("map render NAME --out FILE.svg [--scans] [--local]");
   panoloc::client::MapSvgOptions options;
   options.scans = absl::GetFlag(FLAGS_scans);
   options.covariance_ellipses = absl::GetFlag(FLAGS_ellipses);
