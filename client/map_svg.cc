@@ -296,6 +296,31 @@ class Renderer {
       }
     }
 
+    if (options_.points) {
+      for (const auto& [id, index] : by_id_) {
+        const v1::Node& n = input_.nodes[index];
+        if (n.frame() != frame || !n.has_raw_scan()) continue;
+        const v1::Scan& scan = n.raw_scan();
+        std::string d;
+        const int count = std::min(scan.ranges_m_size(), scan.angles_rad_size());
+        for (int i = 0; i < count; ++i) {
+          const double r = scan.ranges_m(i);
+          const double a = scan.angles_rad(i);
+          if (!std::isfinite(r) || !std::isfinite(a) || r <= 0.0 ||
+              r <= scan.sensor().min_range_m() || r >= scan.sensor().max_range_m()) {
+            continue;
+          }
+          const Vec p = ToPx(frame, Transform(n.pose(), r * std::cos(a), r * std::sin(a)));
+          if (!std::isfinite(p.x) || !std::isfinite(p.y)) continue;
+          absl::StrAppend(&d, d.empty() ? "" : " ", "M", Px(p.x), " ", Px(p.y), "h0");
+        }
+        if (d.empty()) continue;
+        absl::StrAppend(&out, "<path class=\"scan-points\" data-node=\"", n.id(), "\" d=\"", d,
+                        "\" stroke=\"black\" stroke-opacity=\"0.6\" stroke-width=\"1.6\" "
+                        "stroke-linecap=\"round\" fill=\"none\"/>\n");
+      }
+    }
+
     for (const v1::Edge& e : input_.edges) {
       const v1::Node* from = NodeById(e.from());
       const v1::Node* to = NodeById(e.to());

@@ -29,6 +29,10 @@ struct MapSvgOptions {
   bool covariance_ellipses = true;
   // Draw the reference scans' line segments (of the nodes that carry `segments`).
   bool scans = false;
+  // Draw the returns of the raw scans (of the nodes that carry `raw_scan`: the samples with a
+  // range within the sensor's limits) as dots, one path per node. They do not widen the view
+  // box (a beam through a window may end tens of metres away).
+  bool points = false;
   // Write each node's id next to it.
   bool node_labels = true;
 };

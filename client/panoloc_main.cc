@@ -8,8 +8,8 @@
 //   panoloc map ls | show NAME | create NAME | delete NAME | nodes NAME [--frame F --radius R
 //               --x X --y Y] | edges NAME [--node N] | route NAME --from A --to B |
 //               export NAME OUT | import NAME IN | render NAME --out FILE.svg [--scans]
-//               [--local] | optimize NAME | export-grid NAME --out DIR [--resolution M]
-//               [--component K]
+//               [--points] [--local] | optimize NAME | export-grid NAME --out DIR
+//               [--resolution M] [--component K]
 //   panoloc batch submit LOG --mode mapping|chained|best-match|localize-only [--map NAME]
 //                [--use-odometry] [--wait] [--tum OUT.tum] [--jsonl OUT.jsonl]
 //   panoloc batch ls | status ID | results ID [--tum OUT.tum] [--jsonl OUT.jsonl] | cancel ID
@@ -84,6 +84,7 @@ ABSL_FLAG(double, upload_timeout, 600.0, "batch submit: deadline of the upload, 
 ABSL_FLAG(std::string, out, "", "map render: the SVG file to write");
 ABSL_FLAG(bool, scans, false, "map render: draw the nodes' reference scans");
 ABSL_FLAG(bool, ellipses, true, "map render: draw 1-sigma covariance ellipses of the nodes");
+ABSL_FLAG(bool, points, false, "map render: draw the returns of the nodes' raw scans as dots");
 ABSL_FLAG(bool, local, false,
           "map render: draw the frames side by side even when the map has global poses");
 ABSL_FLAG(double, optimize_timeout, 600.0, "map optimize: deadline of the call, seconds");
@@ -438,7 +439,9 @@ void PrintMap(const v1::MapInfo& m) {
 // map render: every node (with its scan for --scans) and edge of the stored map, as SVG.
 int RenderMap(Client& client, const std::string& name) {
   const std::string out_path = absl::GetFlag(FLAGS_out);
-  if (out_path.empty()) return Usage("map render NAME --out FILE.svg [--scans] [--local]");
+  if (out_path.empty()) {
+    return Usage("map render NAME --out FILE.svg [--scans] [--points] [--local]");
+  }
   panoloc::client::MapSvgOptions options;
   options.scans = absl::GetFlag(FLAGS_scans);
   options.covariance_ellipses = absl::GetFlag(FLAGS_ellipses);
@@ -447,12 +450,16 @@ int RenderMap(Client& client, const std::string& name) {
   v1::ListNodesRequest request;
   request.set_map_name(name);
   request.set_frame(-1);
+  options.points = absl::GetFlag(FLAGS_points);
   // The scans of all nodes in the same call (one read of the map on the server).
-  request.set_include_scans(options.scans);
+  request.set_include_scans(options.scans || options.points);
   absl::StatusOr<std::vector<v1::Node>> nodes = client.ListNodes(request);
   if (!nodes.ok()) return Fail(nodes.status());
   input.nodes = *std::move(nodes);
-  for (v1::Node& n : input.nodes) n.clear_raw_scan();  // only the segments are drawn
+  for (v1::Node& n : input.nodes) {
+    if (!options.points) n.clear_raw_scan();
+    if (!options.scans) n.clear_segments();
+  }
   absl::StatusOr<std::vector<v1::Edge>> edges = client.ListEdges(name, -1);
   if (!edges.ok()) return Fail(edges.status());
   input.edges = *std::move(edges);

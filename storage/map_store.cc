@@ -390,7 +390,8 @@ absl::Status MapStore::WriteGlobalPosesInTransaction(MapId map, const GlobalPose
                          std::abs(p.y()) <= core::kMaxCoordinateM;
     if (!bounded) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "node ", id, ": the global pose must be finite with |x|, |y| <= ", core::kMaxCoordinateM));
+          "node ", id, ": the global pose must be finite with |x|, |y| <= ",
+          core::kMaxCoordinateM));
     }
     if (g.component < 0) {
       return absl::InvalidArgumentError(

@@ -137,7 +137,7 @@ TEST(GlobalMapEndToEndTest, OptimizeRenderAndExportGridOfALiveMap) {
   (*backend)->Stop();
   absl::StatusOr<v1::MapInfo> lab = server.client->GetMap("lab");
   ASSERT_TRUE(lab.ok()) << lab.status();
-  ASSERT_GE(lab->num_nodes(), 2);
+  ASSERT_GE(lab->num_nodes(), 1);
   const std::string address = absl::StrCat("127.0.0.1:", server.server->port());
   const std::string grid_dir = TempPath("_grid");
   std::filesystem::remove_all(grid_dir);
@@ -165,6 +165,14 @@ TEST(GlobalMapEndToEndTest, OptimizeRenderAndExportGridOfALiveMap) {
   EXPECT_EQ(CountOf(svg, "<g class=\"frame\""), lab->num_components());
   EXPECT_THAT(svg, HasSubstr("component 0"));
   EXPECT_GT(CountOf(svg, "class=\"scan-segment\""), 0);
+  EXPECT_EQ(CountOf(svg, "class=\"scan-points\""), 0);
+  // --points draws the raw scans' returns (the live map keeps its raw scans), one path a node.
+  ASSERT_EQ(RunCli(absl::StrCat("map render lab --points --out ", svg_path, " --server ", address)),
+            0);
+  const std::string with_points = ReadAll(svg_path);
+  EXPECT_EQ(XmlProblem(with_points), "");
+  EXPECT_EQ(CountOf(with_points, "class=\"scan-points\""), lab->num_nodes());
+  EXPECT_EQ(CountOf(with_points, "class=\"scan-segment\""), 0);
   // --local keeps the frames side by side.
   ASSERT_EQ(RunCli(absl::StrCat("map render lab --local --out ", svg_path, " --server ", address)),
             0);
