@@ -261,7 +261,7 @@ absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::J
   core::GraphMap map;
   std::unique_ptr<storage::MapStore> maps;
   storage::MapId map_id = -1;
-  std::vector<core::NodeId> loaded_nodes;
+  int64_t loaded_revision = 0;
   if (!job.spec.map_name.empty()) {
     absl::StatusOr<std::unique_ptr<storage::MapStore>> opened =
         storage::MapStore::Open(options_.db_path, storage::MapStoreOptions{options_.database});
@@ -272,10 +272,11 @@ absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::J
                                             : maps->FindMap(job.spec.map_name);
     if (!id.ok()) return id.status();
     map_id = *id;
-    absl::StatusOr<core::GraphMap> loaded = maps->LoadMap(map_id);
+    // The map with its revision, read in one transaction.
+    absl::StatusOr<storage::StoredMap> loaded = maps->LoadStoredMap(map_id);
     if (!loaded.ok()) return loaded.status();
-    map = std::move(*loaded);
-    loaded_nodes = map.NodeIds();
+    map = std::move(loaded->graph);
+    loaded_revision = loaded->revision;
   }
   absl::StatusOr<core::Engine> engine = core::Engine::Create(engine_options, std::move(map));
   if (!engine.ok()) return engine.status();
@@ -320,21 +321,21 @@ absl::Status BatchRunner::RunJobScans(storage::JobStore& store, const storage::J
     }
   }
   if (maps != nullptr && job.spec.mode == core::EngineMode::kMapping) {
-    // The job continued the map as it was loaded; if someone else added to it meanwhile, the
-    // node ids would collide, so the result is refused rather than merged.
-    absl::StatusOr<std::vector<core::NodeId>> stored = maps->NodeIds(map_id);
-    if (!stored.ok()) return stored.status();
-    if (*stored != loaded_nodes) {
-      return absl::FailedPreconditionError(absl::StrCat("map '", job.spec.map_name,
-                                             "' was changed by another writer while the job ran; "
-                                             "its result was not saved"));
-    }
+    // The job continued the map as it was loaded; if someone else wrote to it meanwhile (node
+    // ids would collide, or their change would be overwritten), the result is refused rather
+    // than merged. Checked in the transaction that saves (the save adds 1 to the revision).
+    const absl::Status changed = absl::FailedPreconditionError(
+        absl::StrCat("map '", job.spec.map_name,
+                     "' was changed by another writer while the job ran; its result was not saved"));
     // The map and the job's end commit in one transaction (issue 18, item 7c: killed between a
     // separate save and FinishJob, the job stayed RUNNING and its re-run continued the map it
     // had already saved, 31 -> 51 nodes). Killed before the commit, neither is stored and the
     // re-run starts from the map as it was.
     auto save = [&] {
       return maps->SaveMapAndThen(map_id, engine->map(), [&](storage::Database& db) {
+        absl::StatusOr<int64_t> revision = maps->Revision(map_id);
+        if (!revision.ok()) return revision.status();
+        if (*revision != loaded_revision + 1) return changed;
         if (options_.after_map_written_for_testing) options_.after_map_written_for_testing(job.id);
         return storage::JobStore::FinishJobIn(db, job.id, storage::JobState::kDone, "", NowUnix());
       });

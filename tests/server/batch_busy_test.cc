@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <functional>
 #include <cstdio>
 #include <memory>
 #include <string>
@@ -123,6 +124,80 @@ TEST(BatchBusyTest, ARunningJobWaitsForAWriteLockHeldBeyondTheBusyTimeout) {
       (*store)->ReadResults(*id, 0, static_cast<int>(scans.size()) + 1);
   ASSERT_TRUE(results.ok()) << results.status();
   EXPECT_EQ(results->size(), scans.size());
+}
+
+// Runs the runner until job `id` has ended; the job then.
+storage::JobInfo RunToEnd(const BatchRunnerOptions& options, storage::JobStore& store,
+                          storage::JobId id,
+                          const std::function<void(const storage::JobInfo&)>& while_running) {
+  absl::StatusOr<std::unique_ptr<BatchRunner>> runner = BatchRunner::Create(options);
+  EXPECT_TRUE(runner.ok()) << runner.status();
+  storage::JobInfo job;
+  if (!runner.ok()) return job;
+  (*runner)->Start();
+  bool acted = false;
+  for (int i = 0; i < 60000; ++i) {
+    absl::StatusOr<storage::JobInfo> read = store.GetJob(id);
+    EXPECT_TRUE(read.ok()) << read.status();
+    if (!read.ok()) break;
+    job = *read;
+    if (job.state != storage::JobState::kQueued && job.state != storage::JobState::kRunning) break;
+    if (!acted && job.state == storage::JobState::kRunning && job.scans_done > 0) {
+      while_running(job);
+      acted = true;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  (*runner)->Stop();
+  return job;
+}
+
+// A MAPPING job continues the map as it loaded it; another writer that changes the map while
+// the job runs (here: moves a node that was there before, which leaves the node ids as they were)
+// makes the job refuse to save, instead of overwriting the change. The check is made in the
+// transaction that saves the map and ends the job.
+TEST(BatchBusyTest, AMappingJobDoesNotOverwriteAMapChangedWhileItRan) {
+  const std::string db = TempDb();
+  const std::vector<storage::JobScan> scans = LongScans();
+  const std::vector<storage::JobScan> once(scans.begin(), scans.begin() + 60);  // the excerpt
+  absl::StatusOr<std::unique_ptr<storage::JobStore>> store = storage::JobStore::Open(db);
+  ASSERT_TRUE(store.ok()) << store.status();
+  storage::JobSpec spec;
+  spec.mode = core::EngineMode::kMapping;
+  spec.map_name = "m";
+  BatchRunnerOptions options;
+  options.db_path = db;
+  options.num_workers = 1;
+  options.scans_per_commit = 1;
+  options.idle_poll = absl::Milliseconds(20);
+  absl::StatusOr<storage::JobId> first = (*store)->CreateJob(spec, once, 1.0);
+  ASSERT_TRUE(first.ok()) << first.status();
+  ASSERT_EQ(RunToEnd(options, **store, *first, [](const storage::JobInfo&) {}).state,
+            storage::JobState::kDone);
+
+  // The excerpt kCopies times into the map (a job that localizes in the map is fast: the excerpt
+  // once could end before the change); while the job runs, node 0 is moved by 0.5 m (with the
+  // revision a MapStore write adds) in the transaction of another connection.
+  absl::StatusOr<storage::JobId> second = (*store)->CreateJob(spec, scans, 2.0);
+  ASSERT_TRUE(second.ok()) << second.status();
+  const storage::JobInfo ended =
+      RunToEnd(options, **store, *second, [&](const storage::JobInfo&) {
+        absl::StatusOr<std::unique_ptr<storage::Database>> writer = storage::Database::Open(db);
+        ASSERT_TRUE(writer.ok()) << writer.status();
+        ASSERT_TRUE((*writer)->Execute("BEGIN IMMEDIATE").ok());
+        absl::StatusOr<int64_t> done_then = (*writer)->QueryInt64(
+            absl::StrCat("SELECT scans_done FROM jobs WHERE job_id = ", *second));
+        ASSERT_TRUE(done_then.ok()) << done_then.status();
+        ASSERT_LT(*done_then, static_cast<int64_t>(scans.size()))
+            << "the job ended before the map was changed; the test needs a longer job";
+        ASSERT_TRUE((*writer)
+                        ->Execute("UPDATE nodes SET x_m = x_m + 0.5 WHERE node_id = 0; "
+                                  "UPDATE maps SET revision = revision + 1")
+                        .ok());
+        ASSERT_TRUE((*writer)->Execute("COMMIT").ok());
+      });
+  EXPECT_EQ(ended.state, storage::JobState::kFailed);
+  EXPECT_NE(ended.error.find("was changed by another writer"), std::string::npos) << ended.error;
 }
 
 }  // namespace
