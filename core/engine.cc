@@ -13,6 +13,7 @@
 #include "absl/base/internal/raw_logging.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/verified_relocalization.h"
 
 namespace panoloc::core {
 namespace {
@@ -339,6 +340,11 @@ EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode) 
   options.motion_gate_chi2 = 11.344866730144373;  // 99 % of chi^2(3)
   options.motion_sigma_m = 0.4;
   options.motion_sigma_rad = 10.0 * std::numbers::pi / 180.0;
+  // Intel without odometry: 3 recognitions after being lost, one of them 20 m off (a corridor's
+  // twin) with a single verified candidate; with the check none is adopted (none was confident)
+  // and the map's pairs within frames go from 238.8 cm / 14.2 degrees mean error to 88.7 cm /
+  // 1.5 degrees (panoloc-eval map, before loop closure); ACES 50.3 -> 42.9 cm.
+  options.verify_recognitions = true;
   return options;
 }
 
@@ -664,6 +670,13 @@ absl::StatusOr<PoseEstimate> Engine::Process(const SegmentScan& scan,
   return estimate;
 }
 
+bool Engine::RecognitionConfirmed(const SegmentScan& scan, const PoseHypothesis& best) const {
+  const VerifiedRelocalizationResult check =
+      RelocalizeVerified(scan, map_, VerifiedRelocalizationOptionsForSensor(scan.sensor));
+  return check.confident && !check.hypotheses.empty() &&
+         !Distinct(check.hypotheses.front().hypothesis, best, options_.matcher);
+}
+
 std::optional<PoseWithCovariance> Engine::MotionGate(
     const std::optional<PoseWithCovariance>& predicted) const {
   if (!have_pose_ || !(options_.motion_gate_chi2 > 0.0)) return std::nullopt;
@@ -792,6 +805,10 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
   std::stable_sort(order.begin(), order.end(),
                    [&](size_t a, size_t b) { return candidates[a].q > candidates[b].q; });
 
+  if (!order.empty() && !have_pose_ && options_.mode == EngineMode::kMapping &&
+      options_.verify_recognitions && !RecognitionConfirmed(scan, candidates[order.front()])) {
+    order.clear();  // unrecognized
+  }
   if (order.empty()) {
     absl::StatusOr<bool> carried = TrackFromPreviousScan(
         scan, raw, StepFromPreviousScan(scan, odometry_delta, index), estimate);
@@ -931,6 +948,19 @@ absl::StatusOr<PoseEstimate> Engine::ProcessWithMap(
       estimate.covariance.topLeftCorner<2, 2>() +=
           kUnknownTranslationVariance * *along * along->transpose();
     }
+  }
+  if (estimate.status == PoseStatus::kPartial && predicted.has_value() &&
+      options_.fuse_odometry && c.frame == frame_) {
+    // A partial localization leaves the pose along its degenerate direction undetermined
+    // (6.2.2; the relative localization puts it at the reference node's own position along a
+    // corridor): the odometry's prediction keeps it there, fused by information as in CHAINED.
+    // Without it, a robot driving down the ACES corridors was held at one node for 9 m and the
+    // link into the next frame measured -0.2 m for 9.3 m (raw odometry, all-pairs mean after
+    // loop closure 240 -> 55.6 cm; CSAIL 155 -> 45.1 cm).
+    const PoseWithCovariance fused =
+        engine_internal::FuseStep({estimate.pose, estimate.covariance}, *predicted);
+    estimate.pose = fused.pose;
+    estimate.covariance = fused.covariance;
   }
   pose_ = {estimate.pose, estimate.covariance};
   frame_ = c.frame;

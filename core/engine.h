@@ -187,7 +187,9 @@ struct EngineOptions {
   VerificationOptions verification;
   // kChained with odometry: the verified laser step and the odometry's step are fused by their
   // information, so that the odometry keeps the pose where the laser binds it weakly (along a
-  // corridor). false: the laser step alone.
+  // corridor); in the map-based modes a PARTIAL localization is fused with the odometry's
+  // prediction the same way (its degenerate direction is the odometry's). false: the laser
+  // alone.
   bool fuse_odometry = true;
   // kBestMatch and kMapping: when no reference gives a verified candidate, the verified step
   // from the previous scan carries the pose on in the current frame (a tracker between the
@@ -197,6 +199,14 @@ struct EngineOptions {
   // displacement did, radians (> 0): a corridor seen by a 180 degree scanner from its other end
   // verifies as well as the truth (on ACES, 5 such steps of 117 to 180 degrees).
   double max_track_turn_rad = 1.5707963267948966;  // 90 degrees
+  // kMapping: a place recognized with no estimate at hand (after the scan before was lost, so
+  // no gate bounded the search) is adopted only when the verified global relocalization
+  // (core/verified_relocalization.h, RelocalizeVerified with the options calibrated for the
+  // sensor) is confident of the same pose; otherwise the scan is unrecognized (a new frame).
+  // A wrong adoption bends the frame it lands in for good, while a new frame costs only a join
+  // that loop closure can make. Off by default (the panoramic scans of chapter 7 are not
+  // aliased); on for scanners of less than a full turn.
+  bool verify_recognitions = false;
 };
 
 absl::Status Validate(const EngineOptions& options);
@@ -207,9 +217,10 @@ absl::Status Validate(const EngineOptions& options);
 // of only 0.2 to 0.5: the recognition thresholds are lowered (0.2 / 0.3 / 0.4), new nodes are
 // made by that similarity (0.4) or 1.5 m of distance rather than by the shared fraction (which,
 // at 0.5 to 0.7, gave fewer nodes but more coordinate systems on these logs), a hypothesis
-// needs at least 3 segment pairs, and the motion gate (99 % of chi^2(3), 0.4 m and 10 degrees
-// between scans) drops the rectilinear twins a narrow view cannot tell apart. Measured on the
-// Radish logs (tests/core/engine_real_logs_test.cc).
+// needs at least 3 segment pairs, the motion gate (99 % of chi^2(3), 0.4 m and 10 degrees
+// between scans) drops the rectilinear twins a narrow view cannot tell apart, and MAPPING
+// verifies its recognitions after being lost (verify_recognitions). Measured on the Radish logs
+// (tests/core/engine_real_logs_test.cc).
 EngineOptions EngineOptionsForSensor(const SensorInfo& sensor, EngineMode mode);
 
 // One candidate pose of the current scan.
@@ -297,6 +308,9 @@ class Engine {
   std::optional<PoseEstimate> StepFromPreviousScan(
       const SegmentScan& scan, const std::optional<PoseWithCovariance>& odometry,
       const PointIndex& index) const;
+  // verify_recognitions: whether the verified global relocalization of `scan` is confident of
+  // `best`'s pose (same frame, not distinct by the matcher's distinct_* thresholds).
+  bool RecognitionConfirmed(const SegmentScan& scan, const PoseHypothesis& best) const;
   // The plausibility gate (5.1.2) with motion_gate_chi2 > 0 and an estimate at hand: the
   // odometry's prediction, or the last pose with the unknown motion's sigmas added; nullopt
   // otherwise.

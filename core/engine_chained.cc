@@ -15,6 +15,7 @@
 
 namespace panoloc::core {
 
+using engine_internal::FuseStep;
 using engine_internal::MahalanobisSquared;
 using engine_internal::ScanNoise;
 using engine_internal::ToPoseStatus;
@@ -36,8 +37,10 @@ std::optional<MotionPrior> StepPrior(const EngineOptions& o,
                      0.0};
 }
 
-// The information-weighted combination of two independent estimates of one displacement, the
-// angle difference wrapped.
+}  // namespace
+
+namespace engine_internal {
+
 PoseWithCovariance FuseStep(const PoseWithCovariance& laser, const PoseWithCovariance& odometry) {
   const Eigen::Matrix3d laser_info = laser.covariance.inverse();
   const Eigen::Matrix3d odometry_info = odometry.covariance.inverse();
@@ -51,7 +54,7 @@ PoseWithCovariance FuseStep(const PoseWithCovariance& laser, const PoseWithCovar
           0.5 * (covariance + covariance.transpose())};
 }
 
-}  // namespace
+}  // namespace engine_internal
 
 MatcherOptions Engine::VerifiedMatcherOptions() const {
   MatcherOptions mo = options_.matcher;

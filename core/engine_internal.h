@@ -20,6 +20,11 @@ Eigen::Matrix3d ScanNoise(const EngineOptions& o, const SegmentScan& test, const
 // Squared Mahalanobis distance of `pose` from the prediction, the angle wrapped.
 double MahalanobisSquared(const Pose2& pose, const PoseWithCovariance& predicted);
 
+// The information-weighted combination of two independent estimates of one pose or
+// displacement, the angle difference wrapped; `laser` unchanged when either covariance cannot
+// be inverted.
+PoseWithCovariance FuseStep(const PoseWithCovariance& laser, const PoseWithCovariance& odometry);
+
 }  // namespace panoloc::core::engine_internal
 
 #endif  // PANOLOC_CORE_ENGINE_INTERNAL_H_

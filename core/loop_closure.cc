@@ -103,6 +103,9 @@ absl::Status Validate(const LoopClosureOptions& o) {
     return absl::InvalidArgumentError(
         "remeasure_max_change_m and remeasure_max_change_rad must be > 0 and finite");
   }
+  if (!(o.min_unlinked_support_spread_m >= 0.0) || !std::isfinite(o.min_unlinked_support_spread_m)) {
+    return absl::InvalidArgumentError("min_unlinked_support_spread_m must be finite and >= 0");
+  }
   if (o.max_rounds < 1) return absl::InvalidArgumentError("max_rounds must be >= 1");
   if (o.proximity_passes < 0) return absl::InvalidArgumentError("proximity_passes must be >= 0");
   return absl::OkStatus();
@@ -487,6 +490,30 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
     }
   }
 
+  // Frames related by measured links (their union), by index.
+  std::map<FrameId, int> frame_index;
+  for (FrameId f : map.FrameIds()) frame_index.emplace(f, static_cast<int>(frame_index.size()));
+  DisjointSets linked_frames(static_cast<int>(frame_index.size()));
+  for (const FrameLink& link : frame_links) {
+    linked_frames.Union(frame_index.at(map.FindNode(link.from)->frame),
+                        frame_index.at(map.FindNode(link.to)->frame));
+  }
+  // How far the nodes of one side of some cross-frame matches spread across their line: the
+  // square root of the smaller eigenvalue of their positions' covariance (local poses).
+  const auto lateral_spread = [&](const std::vector<NodeId>& ids) {
+    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+    for (NodeId id : ids) mean += map.FindNode(id)->pose.translation();
+    mean /= static_cast<double>(ids.size());
+    Eigen::Matrix2d c = Eigen::Matrix2d::Zero();
+    for (NodeId id : ids) {
+      const Eigen::Vector2d d = map.FindNode(id)->pose.translation() - mean;
+      c += d * d.transpose();
+    }
+    c /= static_cast<double>(ids.size());
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(c);
+    return std::sqrt(std::max(0.0, eig.eigenvalues()(0)));
+  };
+
   // --- Across frames: agreeing support, then the cycle check once frames are joined ---
   // T_F_G, the pose of frame G in frame F (F the lower id) implied by a measurement.
   const auto frame_offset = [&](const Measurement& m) {
@@ -549,6 +576,21 @@ absl::StatusOr<LoopClosureResult> CloseLoops(const GraphMap& map,
     if (!strong) {
       stats.rejected_by_support += static_cast<int>(members.size());
       continue;
+    }
+    if (options.min_unlinked_support_spread_m > 0.0 &&
+        linked_frames.Find(frame_index.at(frames.first)) !=
+            linked_frames.Find(frame_index.at(frames.second))) {
+      std::vector<NodeId> low_side, high_side;
+      for (int k : best_agreeing) {
+        const auto [low, high] = sides(k);
+        low_side.push_back(low);
+        high_side.push_back(high);
+      }
+      if (std::max(lateral_spread(low_side), lateral_spread(high_side)) <
+          options.min_unlinked_support_spread_m) {
+        stats.rejected_by_spread += static_cast<int>(members.size());
+        continue;
+      }
     }
     stats.rejected_by_support += static_cast<int>(members.size() - best_agreeing.size());
     accepted_groups.push_back(Accepted{best_support, best_inliers, std::move(best_agreeing)});

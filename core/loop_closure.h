@@ -107,6 +107,14 @@ struct LoopClosureOptions {
   // ... or a single match with at least this inlier fraction (both directions, in [0, 1]; above
   // 1 turns this rule off).
   double single_match_inlier_fraction = 1.5;
+  // Two frames that no measured link relates are joined only when the agreeing matches' nodes
+  // on at least one side spread at least this far across their line, metres (>= 0; 0 = off):
+  // the square root of the smaller eigenvalue of their positions' covariance. Nodes strung
+  // along one corridor see it the same way from both ends, so their 180-degree twins agree
+  // with each other (ACES without odometry: 11 matches 180 degrees off, inliers 0.82 to 0.86,
+  // spread 0.10 / 0.01 m). Between linked frames the link already relates them and the loops
+  // correct it, so the rule does not apply there.
+  double min_unlinked_support_spread_m = 0.0;
 
   // Step 1's second measurement of the sequential constraints (see the class comment), and the
   // largest change from the local relative pose it may make, metres (> 0) and radians (> 0):
@@ -178,6 +186,7 @@ struct LoopClosureStats {
   int matched = 0;                // accepted, unambiguous, COMPLETE verified matches
   int rejected_by_cycle_check = 0;
   int rejected_by_support = 0;    // cross-frame matches without enough agreeing support
+  int rejected_by_spread = 0;     // ... or whose support lies along a line (unlinked frames)
   int accepted = 0;               // entered the pose graph and kept (not switched off)
   int switched_off = 0;           // removed after the optimiser switched them off
   int rounds = 0;                 // optimisations run

@@ -22,6 +22,10 @@ LoopClosureOptions LoopClosureOptionsForSensor(const SensorInfo& sensor) {
   // level (LoopClosureOptions::remeasure_sequential; Intel with raw odometry: all-pairs mean
   // 62.9 -> 44.4 cm, rotation 2.09 -> 1.28 degrees).
   options.remeasure_sequential = !sensor.IsPanoramic();
+  // Frames that no link relates are joined only by support spread across a line (0.3 m):
+  // without odometry (no links) ACES 133.9 -> 111.6 cm all-pairs mean, Intel 555 -> 100 cm with
+  // the engine's verified recognitions; the runs with raw odometry are unchanged.
+  if (!sensor.IsPanoramic()) options.min_unlinked_support_spread_m = 0.3;
   return options;
 }
 

@@ -19,6 +19,7 @@ panoloc_add_test(core_test
     core/correlative_search_test.cc
     core/engine_chained_test.cc
     core/engine_links_test.cc
+    core/engine_recognition_test.cc
     core/engine_test.cc
     core/engine_tracker_test.cc
     core/filters_test.cc

@@ -236,11 +236,12 @@ std::string FormatMapReport(const MapReport& report, std::string_view log_name) 
     const core::LoopClosureStats& s = report.loops;
     absl::StrAppendFormat(&out,
                           "  loop candidates tried %d (%d within frames, %d across); verified %d; "
-                          "rejected by the cycle check %d, without cross-frame support %d; "
-                          "accepted %d; switched off %d\n",
+                          "rejected by the cycle check %d, without cross-frame support %d, "
+                          "support along a line %d; accepted %d; switched off %d\n",
                           s.candidates_within + s.candidates_across, s.candidates_within,
                           s.candidates_across, s.matched, s.rejected_by_cycle_check,
-                          s.rejected_by_support, s.accepted, s.switched_off);
+                          s.rejected_by_support, s.rejected_by_spread, s.accepted,
+                          s.switched_off);
     absl::StrAppendFormat(&out,
                           "  accepted loops wrong against the reference (> 30 cm or 5 deg, kept): "
                           "%d within frames, %d across\n",
@@ -287,12 +288,14 @@ std::string FormatMapReportJson(const MapReport& report, std::string_view log_na
                         "\"candidates_within\": %d, "
                         "\"candidates_across\": %d, \"candidates_tried\": %d, \"verified\": %d, "
                         "\"rejected_cycle_check\": %d, \"rejected_support\": %d, "
+                        "\"rejected_spread\": %d, "
                         "\"accepted\": %d, \"switched_off\": %d, \"wrong_loops_within\": %d, "
                         "\"wrong_loops_across\": %d, ",
                         s.sequential_constraints, s.sequential_remeasured, s.frame_links,
                         s.candidates_within,
                         s.candidates_across, s.candidates_within + s.candidates_across, s.matched,
-                        s.rejected_by_cycle_check, s.rejected_by_support, s.accepted,
+                        s.rejected_by_cycle_check, s.rejected_by_support, s.rejected_by_spread,
+                        s.accepted,
                         s.switched_off, report.wrong_loops_within, report.wrong_loops_across);
   const auto band_json = [&out](const char* prefix, const BandErrors& errors) {
     for (int b = 0; b < kNumDistanceBands; ++b) {

@@ -33,6 +33,7 @@ TEST(LoopClosurePresetsTest, TakesTheMappingEnginesMatcherAndVerificationAndChi2
     EXPECT_EQ(options.min_cross_frame_support, defaults.min_cross_frame_support);
     // Measured again at point level on the SICK's half turn, not on the panoramic scanner.
     EXPECT_EQ(options.remeasure_sequential, !sensor.IsPanoramic());
+    EXPECT_EQ(options.min_unlinked_support_spread_m, sensor.IsPanoramic() ? 0.0 : 0.3);
     EXPECT_TRUE(Validate(options).ok());
   }
 }

@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/Eigenvalues>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -393,6 +394,86 @@ TEST(LoopClosureTest, RemeasuresTheSequentialConstraintsAtPointLevel) {
   EXPECT_LT(remeasured_rad, 0.6 * kept_rad);
 }
 
+// The spread rule for frames that no link relates (min_unlinked_support_spread_m): three
+// agreeing matches between nodes along the drive's straightest stretches do not join two
+// frames, three between nodes spread across the drive do. The matches are given as external candidates from the
+// truth, so only the acceptance is tested.
+TEST(LoopClosureTest, UnlinkedFramesNeedSupportSpreadAcrossALine) {
+  const MappedDrive drive = MapScenario("lab_c_drive");
+  ASSERT_EQ(drive.map.num_frames(), 1);
+  const std::vector<NodeId> ids = drive.map.NodeIds();
+  ASSERT_GE(ids.size(), 6u);
+  const size_t half = ids.size() / 2;
+  const GraphMap split = SplitIntoTwoFrames(drive.map, ids[half]);
+  // The lateral spread of three nodes' true positions (as the pass computes it).
+  const auto spread = [&](NodeId a, NodeId b, NodeId c) {
+    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+    for (NodeId id : {a, b, c}) mean += drive.truth.at(id).translation();
+    mean /= 3.0;
+    Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+    for (NodeId id : {a, b, c}) {
+      const Eigen::Vector2d d = drive.truth.at(id).translation() - mean;
+      cov += d * d.transpose() / 3.0;
+    }
+    return std::sqrt(std::max(0.0, Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(cov)
+                                       .eigenvalues()(0)));
+  };
+  // Three matches, node i of the first frame with node j of the second, from the truth.
+  const auto matches = [&](const std::vector<std::pair<NodeId, NodeId>>& pairs) {
+    std::vector<ExternalLoopCandidate> out;
+    for (const auto& [from, to] : pairs) {
+      out.push_back(ExternalLoopCandidate{
+          from, to, Pose2::Between(drive.truth.at(from), drive.truth.at(to)),
+          Eigen::Vector3d(1e-4, 1e-4, 1e-5).asDiagonal()});
+    }
+    return out;
+  };
+  LoopClosureOptions options = OptionsFor(drive.sensor);
+  options.cross_frame_candidates = 0;
+  options.max_candidates_per_node = 0;
+  options.proximity_passes = 0;
+  options.min_cross_frame_support = 3;
+  // Nodes strung along a line on both sides: the same first-frame node triple, matched with
+  // the triple of the second frame with the smallest spread.
+  size_t line_low = 0, line_high = half;
+  double best_low = 1e9, best_high = 1e9;
+  for (size_t i = 0; i + 2 < half; ++i) {
+    const double d = spread(ids[i], ids[i + 1], ids[i + 2]);
+    if (d < best_low) best_low = d, line_low = i;
+  }
+  for (size_t i = half; i + 2 < ids.size(); ++i) {
+    const double d = spread(ids[i], ids[i + 1], ids[i + 2]);
+    if (d < best_high) best_high = d, line_high = i;
+  }
+  // The drive's nodes are sparse: its straightest triples spread 0.4 m; the rule is set just
+  // above that.
+  const double threshold = std::max(best_low, best_high) + 0.05;
+  ASSERT_LT(threshold, 1.0) << "the drive has no straight stretch";
+  options.min_unlinked_support_spread_m = threshold;
+  const std::vector<ExternalLoopCandidate> along = matches(
+      {{ids[line_low], ids[line_high]}, {ids[line_low + 1], ids[line_high + 1]},
+       {ids[line_low + 2], ids[line_high + 2]}});
+  absl::StatusOr<LoopClosureResult> kept_apart = CloseLoops(split, options, along);
+  ASSERT_TRUE(kept_apart.ok()) << kept_apart.status();
+  EXPECT_EQ(kept_apart->num_components, 2);
+  EXPECT_EQ(kept_apart->stats.rejected_by_spread, 3);
+  // Without the rule the same three join the frames.
+  options.min_unlinked_support_spread_m = 0.0;
+  absl::StatusOr<LoopClosureResult> joined_anyway = CloseLoops(split, options, along);
+  ASSERT_TRUE(joined_anyway.ok()) << joined_anyway.status();
+  EXPECT_EQ(joined_anyway->num_components, 1);
+  // Spread nodes: the first, middle and last of each frame.
+  options.min_unlinked_support_spread_m = threshold;
+  const NodeId l0 = ids[0], l1 = ids[half / 2], l2 = ids[half - 1];
+  const NodeId h0 = ids[half], h1 = ids[(half + ids.size()) / 2], h2 = ids.back();
+  ASSERT_GE(std::max(spread(l0, l1, l2), spread(h0, h1, h2)), threshold);
+  absl::StatusOr<LoopClosureResult> joined =
+      CloseLoops(split, options, matches({{l0, h0}, {l1, h1}, {l2, h2}}));
+  ASSERT_TRUE(joined.ok()) << joined.status();
+  EXPECT_EQ(joined->num_components, 1);
+  EXPECT_EQ(joined->stats.rejected_by_spread, 0);
+}
+
 TEST(LoopClosureTest, DefaultsArePinned) {
   const LoopClosureOptions o;
   EXPECT_TRUE(Validate(o).ok());
@@ -409,6 +490,7 @@ TEST(LoopClosureTest, DefaultsArePinned) {
   EXPECT_FALSE(o.remeasure_sequential);
   EXPECT_DOUBLE_EQ(o.remeasure_max_change_m, 0.3);
   EXPECT_DOUBLE_EQ(o.remeasure_max_change_rad, 0.1);
+  EXPECT_DOUBLE_EQ(o.min_unlinked_support_spread_m, 0.0);
 }
 
 }  // namespace

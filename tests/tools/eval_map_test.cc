@@ -116,6 +116,25 @@ INSTANTIATE_TEST_SUITE_P(Excerpts, RealExcerptTest,
                          testing::Values("intel-excerpt.log.gz", "aces-excerpt.log.gz",
                                          "freiburg-079-excerpt.log.gz"));
 
+// The ACES excerpt with its raw odometry drives 9 m down a corridor that the 180-degree scans
+// localize only PARTIALly: fused with the odometry's prediction (EngineOptions::fuse_odometry)
+// the pose follows the robot; unfused it stayed at one node and the link into the next frame
+// measured -0.2 m for 9.3 m (measured: all pairs before / after the pass 193.8 / 699.3 cm
+// unfused, 49.1 / 78.4 cm fused).
+TEST(EvaluateMapTest, AcesExcerptCorridorFollowsTheOdometry) {
+  const std::string path = std::string(PANOLOC_SOURCE_DIR) + "/tests/data/aces-excerpt.log.gz";
+  absl::StatusOr<hw::CarmenLog> log = hw::ReadCarmenLog(path);
+  ASSERT_TRUE(log.ok()) << log.status();
+  MapOptions options;
+  options.odometry = OdometrySource::kRaw;
+  absl::StatusOr<MapReport> report = EvaluateMap(*log, options);
+  ASSERT_TRUE(report.ok()) << report.status();
+  SCOPED_TRACE(FormatMapReport(*report, "aces-excerpt.log.gz"));
+  EXPECT_EQ(report->components_after, 1);
+  EXPECT_LT(report->before[static_cast<int>(DistanceBand::kAll)].mean_translation_m, 0.8);
+  EXPECT_LT(report->after[static_cast<int>(DistanceBand::kAll)].mean_translation_m, 1.2);
+}
+
 TEST(EvaluateMapTest, NoLoopsScoresTheFramesOnly) {
   const std::string path = std::string(PANOLOC_SOURCE_DIR) + "/tests/data/intel-excerpt.log.gz";
   absl::StatusOr<hw::CarmenLog> log = hw::ReadCarmenLog(path);
