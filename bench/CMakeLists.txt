@@ -22,7 +22,7 @@ target_compile_definitions(engine_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SO
 panoloc_set_warnings(engine_bench)
 
 # Batch throughput (scans/s) on the Intel log over a real loopback server, per mode (about 1 min).
-add_executable(batch_bench batch_bench.cc)
+add_executable(batch_bench batch_bench.cc loopback_service.cc)
 target_link_libraries(batch_bench PRIVATE panoloc::server panoloc::client benchmark::benchmark)
 target_compile_definitions(batch_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 panoloc_set_warnings(batch_bench)
@@ -42,7 +42,7 @@ panoloc_set_warnings(relocalize_bench)
 
 # OptimizeMap and ListNodes with the scans over a real loopback server on the map of a MAPPING
 # job of the Intel log with its raw odometry (issue 15; about 1 min with the full log).
-add_executable(optimize_map_bench optimize_map_bench.cc)
+add_executable(optimize_map_bench optimize_map_bench.cc loopback_service.cc)
 target_link_libraries(optimize_map_bench PRIVATE panoloc::server panoloc::client panoloc::tools
   benchmark::benchmark)
 target_compile_definitions(optimize_map_bench PRIVATE PANOLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

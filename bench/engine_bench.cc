@@ -25,6 +25,7 @@
 
 #include "absl/base/internal/raw_logging.h"
 #include "absl/time/time.h"
+#include "bench/bench_data.h"
 #include "core/engine.h"
 #include "core/place_signature.h"
 #include "core/segment_extractor.h"
@@ -62,18 +63,8 @@ std::vector<core::SegmentScan> SimulatedDrive(const std::string& name) {
   return scans;
 }
 
-std::string IntelLogPath() {
-  std::string dir = PANOLOC_SOURCE_DIR "/../shared/data";
-  if (const char* env = std::getenv("PANOLOC_DATA_DIR"); env != nullptr && *env != '\0') {
-    dir = env;
-  }
-  const std::filesystem::path full = std::filesystem::path(dir) / "radish/intel-corrected.log.gz";
-  if (std::filesystem::exists(full)) return full.string();
-  return PANOLOC_SOURCE_DIR "/tests/data/intel-excerpt.log.gz";
-}
-
 std::vector<core::SegmentScan> IntelLog() {
-  absl::StatusOr<hw::CarmenLog> log = hw::ReadCarmenLog(IntelLogPath());
+  absl::StatusOr<hw::CarmenLog> log = hw::ReadCarmenLog(bench::IntelLogPath());
   ABSL_RAW_CHECK(log.ok(), "cannot read the intel log");
   std::vector<core::SegmentScan> scans;
   for (const core::Scan& scan : log->Scans()) {

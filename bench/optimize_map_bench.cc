@@ -24,6 +24,8 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
+#include "bench/bench_data.h"
+#include "bench/loopback_service.h"
 #include "client/client.h"
 #include "hw/carmen_log.h"
 #include "server/batch_runner.h"
@@ -37,16 +39,6 @@ namespace {
 namespace v1 = panoloc::v1;
 
 constexpr char kMap[] = "intel";
-
-std::string IntelLogPath() {
-  std::string dir = PANOLOC_SOURCE_DIR "/../shared/data";
-  if (const char* env = std::getenv("PANOLOC_DATA_DIR"); env != nullptr && *env != '\0') {
-    dir = env;
-  }
-  const std::filesystem::path full = std::filesystem::path(dir) / "radish/intel-corrected.log.gz";
-  if (std::filesystem::exists(full)) return full.string();
-  return PANOLOC_SOURCE_DIR "/tests/data/intel-excerpt.log.gz";
-}
 
 // The log's laser lines with the chained raw odometry in their odometry fields, as text.
 absl::StatusOr<std::string> RawOdometryLog(const std::string& path) {
@@ -67,11 +59,7 @@ absl::StatusOr<std::string> RawOdometryLog(const std::string& path) {
 }
 
 // One server with the mapped log for the whole process; never destroyed.
-struct Service {
-  std::unique_ptr<server::CoreBackend> backend;
-  std::unique_ptr<server::BatchRunner> runner;
-  std::unique_ptr<server::GrpcServer> grpc_server;
-  std::unique_ptr<client::Client> client;
+struct Service : bench::LoopbackService {
   std::string log_name;
   std::string error;  // non-empty: setup failed
 };
@@ -79,50 +67,14 @@ struct Service {
 Service& TheService() {
   static Service* service = [] {
     auto* s = new Service;
-    std::string dir = (std::filesystem::temp_directory_path() / "panoloc_optimize_XXXXXX").string();
-    if (mkdtemp(dir.data()) == nullptr) {
-      s->error = "cannot create a temporary directory";
+    absl::StatusOr<bench::LoopbackService> started =
+        bench::StartLoopbackService("panoloc_optimize");
+    if (!started.ok()) {
+      s->error = started.status().ToString();
       return s;
     }
-    const std::string db = (std::filesystem::path(dir) / "panoloc.db").string();
-    server::CoreBackendOptions backend_options;
-    backend_options.db_path = db;
-    absl::StatusOr<std::unique_ptr<server::CoreBackend>> backend =
-        server::CoreBackend::Create(backend_options, nullptr);
-    if (!backend.ok()) {
-      s->error = backend.status().ToString();
-      return s;
-    }
-    s->backend = *std::move(backend);
-    server::BatchRunnerOptions runner_options;
-    runner_options.db_path = db;
-    runner_options.num_workers = 1;
-    runner_options.idle_poll = absl::Milliseconds(50);
-    absl::StatusOr<std::unique_ptr<server::BatchRunner>> runner =
-        server::BatchRunner::Create(runner_options);
-    if (!runner.ok()) {
-      s->error = runner.status().ToString();
-      return s;
-    }
-    s->runner = *std::move(runner);
-    s->runner->Start();
-    server::GrpcServerOptions grpc_options;
-    grpc_options.listen_address = "127.0.0.1:0";
-    absl::StatusOr<std::unique_ptr<server::GrpcServer>> grpc_server =
-        server::GrpcServer::Start(grpc_options, s->backend.get(), s->runner.get());
-    if (!grpc_server.ok()) {
-      s->error = grpc_server.status().ToString();
-      return s;
-    }
-    s->grpc_server = *std::move(grpc_server);
-    absl::StatusOr<std::unique_ptr<client::Client>> c =
-        client::Client::Create(absl::StrCat("127.0.0.1:", s->grpc_server->port()));
-    if (!c.ok()) {
-      s->error = c.status().ToString();
-      return s;
-    }
-    s->client = *std::move(c);
-    const std::string path = IntelLogPath();
+    static_cast<bench::LoopbackService&>(*s) = *std::move(started);
+    const std::string path = bench::IntelLogPath();
     s->log_name = std::filesystem::path(path).filename().string();
     absl::StatusOr<std::string> text = RawOdometryLog(path);
     if (!text.ok()) {

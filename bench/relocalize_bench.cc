@@ -33,6 +33,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "client/client.h"
+#include "bench/bench_data.h"
 #include "core/engine.h"
 #include "core/segment_extractor.h"
 #include "hw/carmen_log.h"
@@ -46,16 +47,6 @@ namespace {
 namespace v1 = panoloc::v1;
 
 constexpr char kMap[] = "intel-even";
-
-std::string IntelLogPath() {
-  std::string dir = PANOLOC_SOURCE_DIR "/../shared/data";
-  if (const char* env = std::getenv("PANOLOC_DATA_DIR"); env != nullptr && *env != '\0') {
-    dir = env;
-  }
-  const std::filesystem::path full = std::filesystem::path(dir) / "radish/intel-corrected.log.gz";
-  if (std::filesystem::exists(full)) return full.string();
-  return PANOLOC_SOURCE_DIR "/tests/data/intel-excerpt.log.gz";
-}
 
 // One server per thread count, kept for the process (benchmarks end it).
 struct Service {
@@ -80,7 +71,7 @@ struct MapAndQueries {
 const MapAndQueries& TheMap() {
   static const MapAndQueries* made = [] {
     auto* m = new MapAndQueries;
-    const std::string path = IntelLogPath();
+    const std::string path = bench::IntelLogPath();
     m->log_name = std::filesystem::path(path).filename().string();
     absl::StatusOr<hw::CarmenLog> log = hw::ReadCarmenLog(path);
     if (!log.ok()) {
