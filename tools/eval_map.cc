@@ -235,11 +235,13 @@ std::string FormatMapReport(const MapReport& report, std::string_view log_name) 
   if (report.options.loops) {
     const core::LoopClosureStats& s = report.loops;
     absl::StrAppendFormat(&out,
-                          "  loop candidates tried %d (%d within frames, %d across); verified %d; "
+                          "  loop candidates tried %d (%d within frames, %d across, %d by "
+                          "proximity); verified %d; "
                           "rejected by the cycle check %d, without cross-frame support %d, "
                           "support along a line %d; accepted %d; switched off %d\n",
-                          s.candidates_within + s.candidates_across, s.candidates_within,
-                          s.candidates_across, s.matched, s.rejected_by_cycle_check,
+                          s.candidates_within + s.candidates_across + s.candidates_proximity,
+                          s.candidates_within, s.candidates_across, s.candidates_proximity,
+                          s.matched, s.rejected_by_cycle_check,
                           s.rejected_by_support, s.rejected_by_spread, s.accepted,
                           s.switched_off);
     absl::StrAppendFormat(&out,
@@ -285,15 +287,16 @@ std::string FormatMapReportJson(const MapReport& report, std::string_view log_na
   absl::StrAppendFormat(&out,
                         "\"sequential_constraints\": %d, \"sequential_remeasured\": %d, "
                         "\"frame_links\": %d, "
-                        "\"candidates_within\": %d, "
-                        "\"candidates_across\": %d, \"candidates_tried\": %d, \"verified\": %d, "
+                        "\"candidates_within\": %d, \"candidates_across\": %d, "
+                        "\"candidates_proximity\": %d, \"candidates_tried\": %d, \"verified\": %d, "
                         "\"rejected_cycle_check\": %d, \"rejected_support\": %d, "
                         "\"rejected_spread\": %d, "
                         "\"accepted\": %d, \"switched_off\": %d, \"wrong_loops_within\": %d, "
                         "\"wrong_loops_across\": %d, ",
                         s.sequential_constraints, s.sequential_remeasured, s.frame_links,
-                        s.candidates_within,
-                        s.candidates_across, s.candidates_within + s.candidates_across, s.matched,
+                        s.candidates_within, s.candidates_across, s.candidates_proximity,
+                        s.candidates_within + s.candidates_across + s.candidates_proximity,
+                        s.matched,
                         s.rejected_by_cycle_check, s.rejected_by_support, s.rejected_by_spread,
                         s.accepted,
                         s.switched_off, report.wrong_loops_within, report.wrong_loops_across);
