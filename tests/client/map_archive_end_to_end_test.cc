@@ -8,20 +8,17 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <memory>
 #include <sstream>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "server/conversions.h"
-#include "server/core_backend.h"
-#include "server/setup.h"
+#include "tests/client/live_lab_map.h"
 #include "tests/server/test_server.h"
 
 namespace panoloc::client {
@@ -61,33 +58,9 @@ void WriteAll(const std::string& path, const std::string& bytes) {
 }
 
 TEST(MapArchiveEndToEndTest, DamagedExportFilesImportNothing) {
-  server::ScannerSpecOptions scanner_options;
-  scanner_options.real_time = false;
-  absl::StatusOr<std::unique_ptr<hw::Scanner>> scanner =
-      server::MakeScanner("sim:lab_c_drive", scanner_options);
-  ASSERT_TRUE(scanner.ok()) << scanner.status();
-  server::CoreBackendOptions options;
-  options.db_path = TempPath(".db");
-  options.engine.mode = core::EngineMode::kMapping;
-  options.map_name = "lab";
-  absl::StatusOr<std::unique_ptr<server::CoreBackend>> backend =
-      server::CoreBackend::Create(options, std::move(*scanner));
-  ASSERT_TRUE(backend.ok()) << backend.status();
-  server::TestServer server(backend->get());
-  ASSERT_NE(server.client, nullptr);
-  int received = 0;
-  std::thread collector([&] {
-    EXPECT_TRUE(server.client
-                    ->StreamPoses(absl::Seconds(60), 64,
-                                  [&](const v1::PoseUpdate&) { return ++received < kPosesToMap; })
-                    .ok());
-  });
-  for (int i = 0; i < 500 && (*backend)->poses().num_subscribers() < 1; ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  ASSERT_TRUE((*backend)->Start().ok());
-  collector.join();
-  (*backend)->Stop();
+  absl::StatusOr<testing::LiveLabMap> live = testing::MapTheLab(TempPath(".db"), kPosesToMap);
+  ASSERT_TRUE(live.ok()) << live.status();
+  server::TestServer& server = *live->server;
   absl::StatusOr<v1::MapInfo> lab = server.client->GetMap("lab");
   ASSERT_TRUE(lab.ok()) << lab.status();
   ASSERT_GE(lab->num_nodes(), 1);
