@@ -128,6 +128,7 @@ panoloc_add_test(server_test
 panoloc_add_test(client_test
   SOURCES
     client/map_archive_end_to_end_test.cc
+    client/cli_testing.cc
     client/global_map_end_to_end_test.cc
     client/live_lab_map.cc
     client/map_render_end_to_end_test.cc

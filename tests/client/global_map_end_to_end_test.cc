@@ -19,10 +19,17 @@
 #include "client/map_svg.h"
 #include "tests/client/svg_test_util.h"
 #include "tests/client/live_lab_map.h"
+#include "tests/client/cli_testing.h"
 #include "tests/server/test_server.h"
 
 namespace panoloc::client {
 namespace {
+
+using cli_testing::RunCli;
+using cli_testing::ReadAll;
+std::string TempPath(const std::string& suffix) {
+  return cli_testing::TempPath("global", suffix);
+}
 
 namespace v1 = panoloc::v1;
 using ::testing::HasSubstr;
@@ -85,27 +92,9 @@ TEST(AtGlobalPosesTest, MovesNodesAndWaypointsIntoTheirComponents) {
   EXPECT_THAT(*svg, HasSubstr("3 nodes, 1 edges, 1 component<"));
 }
 
-std::string TempPath(const std::string& suffix) {
-  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::string path = ::testing::TempDir() + "/panoloc_global_" + info->name() + suffix;
-  for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
-  return path;
-}
-
-int RunCli(const std::string& args) {
-  const int status = std::system(absl::StrCat(PANOLOC_CLI, " ", args).c_str());
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
-
 TEST(GlobalMapEndToEndTest, OptimizeRenderAndExportGridOfALiveMap) {
-  absl::StatusOr<testing::LiveLabMap> live = testing::MapTheLab(TempPath(".db"), 12);
+  absl::StatusOr<cli_testing::LiveLabMap> live =
+      cli_testing::MapTheLab(TempPath(".db"), 12);
   ASSERT_TRUE(live.ok()) << live.status();
   server::TestServer& server = *live->server;
   absl::StatusOr<v1::MapInfo> lab = server.client->GetMap("lab");

@@ -8,7 +8,7 @@
 #include "absl/time/time.h"
 #include "server/setup.h"
 
-namespace panoloc::testing {
+namespace panoloc::cli_testing {
 
 absl::StatusOr<LiveLabMap> MapTheLab(const std::string& db_path, int poses) {
   server::ScannerSpecOptions scanner_options;
@@ -45,4 +45,4 @@ absl::StatusOr<LiveLabMap> MapTheLab(const std::string& db_path, int poses) {
   return out;
 }
 
-}  // namespace panoloc::testing
+}  // namespace panoloc::cli_testing

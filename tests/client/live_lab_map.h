@@ -8,7 +8,7 @@
 #include "server/core_backend.h"
 #include "tests/server/test_server.h"
 
-namespace panoloc::testing {
+namespace panoloc::cli_testing {
 
 // A live server that mapped the first poses of the simulated laboratory drive ("sim:lab_c_drive",
 // not in real time) in MAPPING into the map "lab" on the SQLite file `db_path`, its pipeline
@@ -23,6 +23,6 @@ struct LiveLabMap {
 // Streams `poses` (>= 1) poses, then stops the pipeline. The error of the part that failed.
 absl::StatusOr<LiveLabMap> MapTheLab(const std::string& db_path, int poses);
 
-}  // namespace panoloc::testing
+}  // namespace panoloc::cli_testing
 
 #endif  // PANOLOC_TESTS_CLIENT_LIVE_LAB_MAP_H_

@@ -19,46 +19,30 @@
 #include "absl/strings/str_cat.h"
 #include "server/conversions.h"
 #include "tests/client/live_lab_map.h"
+#include "tests/client/cli_testing.h"
 #include "tests/server/test_server.h"
 
 namespace panoloc::client {
 namespace {
+
+using cli_testing::RunCli;
+using cli_testing::ReadAll;
+using cli_testing::WriteAll;
+std::string TempPath(const std::string& suffix) {
+  return cli_testing::TempPath("archive", suffix);
+}
 
 namespace v1 = panoloc::v1;
 using ::testing::HasSubstr;
 
 constexpr int kPosesToMap = 6;
 
-std::string TempPath(const std::string& suffix) {
-  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  // The process id too: test runs of other build directories share the temporary directory.
-  const std::string path = absl::StrCat(::testing::TempDir(), "/panoloc_archive_", getpid(), "_",
-                                        info->name(), suffix);
-  for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
-  return path;
-}
-
 // Runs the panoloc CLI with `args`, its stderr into `err`; its exit status (-1 when it did not
 // exit normally).
-int RunCli(const std::string& args, const std::string& err) {
-  const int status = std::system(absl::StrCat(PANOLOC_CLI, " ", args, " 2>", err).c_str());
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
-
-void WriteAll(const std::string& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out << bytes;
-}
 
 TEST(MapArchiveEndToEndTest, DamagedExportFilesImportNothing) {
-  absl::StatusOr<testing::LiveLabMap> live = testing::MapTheLab(TempPath(".db"), kPosesToMap);
+  absl::StatusOr<cli_testing::LiveLabMap> live =
+      cli_testing::MapTheLab(TempPath(".db"), kPosesToMap);
   ASSERT_TRUE(live.ok()) << live.status();
   server::TestServer& server = *live->server;
   absl::StatusOr<v1::MapInfo> lab = server.client->GetMap("lab");

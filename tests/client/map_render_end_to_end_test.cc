@@ -15,38 +15,28 @@
 #include "absl/strings/str_cat.h"
 #include "tests/client/svg_test_util.h"
 #include "tests/client/live_lab_map.h"
+#include "tests/client/cli_testing.h"
 #include "tests/server/test_server.h"
 
 namespace panoloc::client {
 namespace {
+
+using cli_testing::RunCli;
+using cli_testing::ReadAll;
+std::string TempPath(const std::string& suffix) {
+  return cli_testing::TempPath("render", suffix);
+}
 
 namespace v1 = panoloc::v1;
 using ::testing::HasSubstr;
 
 constexpr int kPosesToMap = 6;
 
-std::string TempPath(const std::string& suffix) {
-  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::string path = ::testing::TempDir() + "/panoloc_render_" + info->name() + suffix;
-  for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
-  return path;
-}
-
 // Runs the panoloc CLI with `args`; its exit status (-1 when it did not exit normally).
-int RunCli(const std::string& args) {
-  const int status = std::system(absl::StrCat(PANOLOC_CLI, " ", args).c_str());
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
 
 TEST(MapRenderEndToEndTest, RendersAMapBuiltOverALoopbackServer) {
-  absl::StatusOr<testing::LiveLabMap> live = testing::MapTheLab(TempPath(".db"), kPosesToMap);
+  absl::StatusOr<cli_testing::LiveLabMap> live =
+      cli_testing::MapTheLab(TempPath(".db"), kPosesToMap);
   ASSERT_TRUE(live.ok()) << live.status();
   server::TestServer& server = *live->server;
   ASSERT_EQ(live->poses_received, kPosesToMap);

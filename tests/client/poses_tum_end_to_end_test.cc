@@ -20,16 +20,14 @@
 #include "absl/strings/str_join.h"
 #include "server/core_backend.h"
 #include "server/setup.h"
+#include "tests/client/cli_testing.h"
 #include "tests/server/test_server.h"
 
 namespace panoloc::client {
 namespace {
 
 std::string TempPath(const std::string& suffix) {
-  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::string path = ::testing::TempDir() + "/panoloc_poses_" + info->name() + suffix;
-  for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
-  return path;
+  return cli_testing::TempPath("poses", suffix);
 }
 
 std::vector<std::string> Lines(const std::string& path) {

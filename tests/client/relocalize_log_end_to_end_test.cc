@@ -24,33 +24,19 @@
 #include "hw/carmen_log.h"
 #include "server/conversions.h"
 #include "server/core_backend.h"
+#include "tests/client/cli_testing.h"
 #include "tests/server/test_server.h"
 
 namespace panoloc::client {
 namespace {
 
-using ::testing::HasSubstr;
-
+using cli_testing::ReadAll;
+using cli_testing::WriteAll;
 std::string TempPath(const std::string& suffix) {
-  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  // The process id too: test runs of other build directories share the temporary directory.
-  const std::string path = absl::StrCat(::testing::TempDir(), "/panoloc_reloc_log_", getpid(), "_",
-                                        info->name(), suffix);
-  for (const char* extra : {"", "-wal", "-shm"}) std::remove((path + extra).c_str());
-  return path;
+  return cli_testing::TempPath("reloc_log", suffix);
 }
 
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
-
-void WriteAll(const std::string& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out << bytes;
-}
+using ::testing::HasSubstr;
 
 // A FLASER line of 181 beams at 1 degree: a 4 m x 3 m room around the sensor at the origin.
 std::string FlaserLine(double stamp_s) {
