@@ -19,7 +19,6 @@
 #include <filesystem>
 #include <memory>
 #include <string>
-#include <variant>
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
@@ -44,18 +43,7 @@ constexpr char kMap[] = "intel";
 absl::StatusOr<std::string> RawOdometryLog(const std::string& path) {
   absl::StatusOr<hw::CarmenLog> log = hw::ReadCarmenLog(path);
   if (!log.ok()) return log.status();
-  const tools::RawOdometry raw = tools::ChainRawOdometry(*log);
-  hw::CarmenLog out;
-  size_t k = 0;
-  for (const hw::CarmenRecord& record : log->records) {
-    const auto* laser = std::get_if<hw::LaserRecord>(&record);
-    if (laser == nullptr) continue;
-    hw::LaserRecord moved = *laser;
-    if (k < raw.chained.size()) moved.odom_pose = raw.chained[k];
-    ++k;
-    out.records.push_back(moved);
-  }
-  return hw::FormatCarmenLog(out);
+  return hw::FormatCarmenLog(tools::WithRawOdometry(*log));
 }
 
 // One server with the mapped log for the whole process; never destroyed.

@@ -228,6 +228,21 @@ RawOdometry ChainRawOdometry(const hw::CarmenLog& log, int max_scans) {
   return out;
 }
 
+hw::CarmenLog WithRawOdometry(const hw::CarmenLog& log) {
+  const RawOdometry raw = ChainRawOdometry(log);
+  hw::CarmenLog out;
+  size_t k = 0;
+  for (const hw::CarmenRecord& record : log.records) {
+    const auto* laser = std::get_if<hw::LaserRecord>(&record);
+    if (laser == nullptr) continue;
+    hw::LaserRecord moved = *laser;
+    if (k < raw.chained.size()) moved.odom_pose = raw.chained[k];
+    ++k;
+    out.records.push_back(moved);
+  }
+  return out;
+}
+
 PairError DisplacementError(const core::Pose2& d_ref, const core::Pose2& d_est) {
   const core::Pose2 e = d_ref.inverse() * d_est;
   return PairError{.translation_m = e.translation().norm(), .rotation_rad = std::abs(e.phi())};

@@ -79,6 +79,11 @@ struct RawOdometry {
 
 RawOdometry ChainRawOdometry(const hw::CarmenLog& log, int max_scans = 0);
 
+// The log's laser records alone, each with the chained raw odometry (ChainRawOdometry) in its
+// odometry field: a corrected log's FLASER odometry is the corrected pose (the reference), so a
+// job given this log sees the wheels' odometry as panoloc-eval's --odometry raw does.
+hw::CarmenLog WithRawOdometry(const hw::CarmenLog& log);
+
 // Scoring tolerances (data README: the reference is good to a few centimetres).
 inline constexpr double kLooseToleranceM = 0.10;
 inline constexpr double kLooseToleranceRad = 3.0 * 3.141592653589793 / 180.0;

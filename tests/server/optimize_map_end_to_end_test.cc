@@ -8,7 +8,6 @@
 #include <cstdio>
 #include <map>
 #include <string>
-#include <variant>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -66,19 +65,10 @@ std::string RawOdometryLog() {
   absl::StatusOr<hw::CarmenLog> log = hw::ReadCarmenLog(kExcerpt);
   EXPECT_TRUE(log.ok()) << log.status();
   if (!log.ok()) return "";
-  const tools::RawOdometry raw = tools::ChainRawOdometry(*log);
-  hw::CarmenLog out;
-  size_t k = 0;
-  for (const hw::CarmenRecord& record : log->records) {
-    const auto* laser = std::get_if<hw::LaserRecord>(&record);
-    if (laser == nullptr) continue;
-    hw::LaserRecord moved = *laser;
-    EXPECT_LT(k, raw.chained.size());
-    if (k < raw.chained.size()) moved.odom_pose = raw.chained[k];
-    ++k;
-    out.records.push_back(moved);
-  }
-  absl::StatusOr<std::string> text = hw::FormatCarmenLog(out);
+  // Every laser line of the excerpt is a keyframe with its odometry.
+  EXPECT_EQ(tools::ChainRawOdometry(*log).chained.size(),
+            tools::WithRawOdometry(*log).records.size());
+  absl::StatusOr<std::string> text = hw::FormatCarmenLog(tools::WithRawOdometry(*log));
   EXPECT_TRUE(text.ok()) << text.status();
   return text.ok() ? *text : "";
 }
